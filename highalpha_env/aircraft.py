@@ -1,0 +1,232 @@
+"""The aircraft: geometry, mass, inertia, thrust, atmosphere, trim and the aerodynamic tables.
+
+An :class:`Aircraft` is read from a TOML file (``data/delta65.toml`` is the paper's
+hypothetical 65° delta wing with thrust vectoring). Every tabulated quantity is a function
+of the trim angle of attack α0 over the table's range, interpolated with a monotone cubic
+(PCHIP, C¹, no overshoot between nodes); asking outside the table raises instead of
+extrapolating.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+
+G0 = 9.80665  # m/s², standard gravity
+
+#: Columns every aerodynamic table must have (per rad; τ in t̂ = 2tV/b; CL dimensionless).
+TABLE_COLUMNS = (
+    "CL",
+    "Cy_beta", "Cy_p", "Cy_r", "Cy_da",
+    "Cl_beta_att", "Cl_p_att", "Cl_r_att", "Cl_beta_d", "tau_l", "Cl_da",
+    "Cn_beta_att", "Cn_p_att", "Cn_r_att", "Cn_beta_d", "tau_n", "Cn_da",
+    "Cl_d_cubic", "Cn_d_cubic",
+)
+
+_REQUIRED = {
+    "geometry": ("span_m", "area_m2", "mac_m"),
+    "mass": ("mass_kg", "Ix_kgm2", "Iz_kgm2"),
+    "propulsion": ("thrust_N", "thrust_arm_m"),
+    "flight": ("altitude_m",),
+    "limits": ("deflection_max_deg", "deflection_rate_max_dps"),
+    "nonlinear": ("beta_max_deg", "tau_psi1_deg", "tau_psi2_deg", "tau_ratio", "k0", "k2", "k3"),
+}
+
+
+class AircraftFileError(ValueError):
+    """An aircraft file is missing a key, has a bad value or a malformed table."""
+
+
+class AlphaRangeError(ValueError):
+    """An angle of attack lies outside the aerodynamic tables."""
+
+
+def isa_density(altitude_m: float) -> float:
+    """Air density of the ICAO standard atmosphere in the troposphere.
+
+    Parameters
+    ----------
+    altitude_m : float
+        Geopotential altitude, m, 0 ≤ h ≤ 11 000.
+
+    Returns
+    -------
+    float
+        Density, kg/m³ (1.1117 at 1 km).
+    """
+    if not 0.0 <= altitude_m <= 11000.0:
+        raise ValueError(f"altitude {altitude_m} m is outside the troposphere model (0..11000 m)")
+    T = 288.15 - 0.0065 * altitude_m
+    return 1.225 * (T / 288.15) ** (G0 / (287.05287 * 0.0065) - 1.0)
+
+
+@dataclass(frozen=True)
+class FlightCondition:
+    """Trimmed level flight at one angle of attack (SI units, angles in rad)."""
+
+    alpha: float  # rad
+    V: float  # m/s
+    rho: float  # kg/m³
+    qbar: float  # Pa
+
+    @property
+    def alpha_deg(self) -> float:
+        return math.degrees(self.alpha)
+
+
+@dataclass(frozen=True)
+class Aircraft:
+    """Geometry, mass and the aerodynamic database of one aircraft.
+
+    Use :meth:`load` for a packaged aircraft or :meth:`from_toml` for a file.
+    """
+
+    name: str
+    span_m: float
+    area_m2: float
+    mac_m: float
+    mass_kg: float
+    Ix_kgm2: float
+    Iz_kgm2: float
+    thrust_N: float
+    thrust_arm_m: float
+    altitude_m: float
+    deflection_max_deg: float
+    deflection_rate_max_dps: float
+    alpha_table_deg: np.ndarray
+    tables: dict[str, np.ndarray]
+    nonlinear: dict[str, float]
+    source: str = "<dict>"
+    _interp: dict = field(default_factory=dict, repr=False, compare=False)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def load(cls, name: str = "delta65") -> "Aircraft":
+        """Load a packaged aircraft by name (``"delta65"``)."""
+        path = resources.files("highalpha_env") / "data" / f"{name}.toml"
+        if not path.is_file():
+            avail = sorted(p.name[:-5] for p in (resources.files("highalpha_env") / "data").iterdir()
+                           if p.name.endswith(".toml"))
+            raise ValueError(f"unknown aircraft {name!r}; packaged aircraft: {avail}")
+        return cls.from_toml(Path(str(path)))
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Aircraft":
+        """Read an aircraft file; every malformed entry raises :class:`AircraftFileError`."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise AircraftFileError(f"{path}: not valid TOML: {e}") from None
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "<dict>") -> "Aircraft":
+        """Build an aircraft from the parsed TOML structure (see ``data/delta65.toml``)."""
+        def get(section, key):
+            try:
+                v = data[section][key]
+            except KeyError:
+                raise AircraftFileError(f"{source}: missing key [{section}].{key}") from None
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise AircraftFileError(f"{source}: [{section}].{key} = {v!r} is not a finite number")
+            return float(v)
+
+        vals = {k: get(s, k) for s, keys in _REQUIRED.items() if s != "nonlinear" for k in keys}
+        for k in ("span_m", "area_m2", "mac_m", "mass_kg", "Ix_kgm2", "Iz_kgm2",
+                  "deflection_max_deg", "deflection_rate_max_dps"):
+            if vals[k] <= 0:
+                raise AircraftFileError(f"{source}: {k} = {vals[k]} must be > 0")
+        nonlinear = {k: get("nonlinear", k) for k in _REQUIRED["nonlinear"]}
+        if not 0 < nonlinear["tau_psi1_deg"] < nonlinear["tau_psi2_deg"] <= nonlinear["beta_max_deg"]:
+            raise AircraftFileError(
+                f"{source}: need 0 < tau_psi1_deg < tau_psi2_deg <= beta_max_deg in [nonlinear], got "
+                f"{nonlinear['tau_psi1_deg']}, {nonlinear['tau_psi2_deg']}, {nonlinear['beta_max_deg']}")
+        if nonlinear["tau_ratio"] <= 0:
+            raise AircraftFileError(f"{source}: [nonlinear].tau_ratio must be > 0")
+
+        tab = data.get("tables")
+        if not isinstance(tab, dict) or "alpha_deg" not in tab:
+            raise AircraftFileError(f"{source}: missing key [tables].alpha_deg")
+        alpha = np.asarray(tab["alpha_deg"], dtype=float)
+        if alpha.ndim != 1 or alpha.size < 2 or not np.all(np.diff(alpha) > 0):
+            raise AircraftFileError(
+                f"{source}: [tables].alpha_deg must be strictly increasing with ≥ 2 entries, got {alpha.tolist()}")
+        tables = {}
+        for col in TABLE_COLUMNS:
+            if col not in tab:
+                raise AircraftFileError(f"{source}: missing key [tables].{col}")
+            v = np.asarray(tab[col], dtype=float)
+            if v.shape != alpha.shape:
+                raise AircraftFileError(
+                    f"{source}: [tables].{col} has {v.size} entries, alpha_deg has {alpha.size}")
+            if not np.all(np.isfinite(v)):
+                raise AircraftFileError(f"{source}: [tables].{col} holds a non-finite value")
+            tables[col] = v
+        for col in ("tau_l", "tau_n", "CL"):
+            if np.any(tables[col] <= 0):
+                raise AircraftFileError(f"{source}: [tables].{col} must be > 0 everywhere")
+        return cls(name=str(data.get("name", "aircraft")), alpha_table_deg=alpha, tables=tables,
+                   nonlinear=nonlinear, source=source, **vals)
+
+    # ------------------------------------------------------------------ lookup
+    @property
+    def alpha_range_deg(self) -> tuple[float, float]:
+        return float(self.alpha_table_deg[0]), float(self.alpha_table_deg[-1])
+
+    def check_alpha(self, alpha_deg: float) -> float:
+        """Return α0 as float or raise :class:`AlphaRangeError` naming the allowed range."""
+        lo, hi = self.alpha_range_deg
+        a = float(alpha_deg)
+        if not (lo <= a <= hi):  # also catches NaN
+            raise AlphaRangeError(
+                f"alpha0 = {alpha_deg} deg is outside the aerodynamic tables of {self.name} "
+                f"({lo:g}..{hi:g} deg)")
+        return a
+
+    def table(self, name: str, alpha_deg: float) -> float:
+        """Interpolated table value at α0 (deg); raises outside the table, never extrapolates."""
+        if name not in self.tables:
+            raise KeyError(f"no table {name!r}; tables: {sorted(self.tables)}")
+        a = self.check_alpha(alpha_deg)
+        f = self._interp.get(name)
+        if f is None:
+            f = self._interp[name] = PchipInterpolator(self.alpha_table_deg, self.tables[name],
+                                                       extrapolate=False)
+        return float(f(a))
+
+    # ------------------------------------------------------------------ trim
+    @property
+    def rho(self) -> float:
+        """Air density at the flight altitude, kg/m³."""
+        return isa_density(self.altitude_m)
+
+    def trim(self, alpha_deg: float) -> FlightCondition:
+        """Level-flight trim at α0: L = W gives V = sqrt(2 m g / (ρ S C_L(α0))).
+
+        The thrust's lift component is neglected, as in the paper's decoupled lateral
+        analysis (section III: only α0 is taken from the longitudinal trim).
+        """
+        CL = self.table("CL", alpha_deg)
+        V = math.sqrt(2.0 * self.mass_kg * G0 / (self.rho * self.area_m2 * CL))
+        return FlightCondition(alpha=math.radians(alpha_deg), V=V, rho=self.rho,
+                               qbar=0.5 * self.rho * V * V)
+
+    def with_tables(self, **columns) -> "Aircraft":
+        """A copy with some table columns replaced (same α grid); used by calibration."""
+        tables = dict(self.tables)
+        for k, v in columns.items():
+            if k not in tables:
+                raise KeyError(f"no table {k!r}")
+            v = np.asarray(v, dtype=float)
+            if v.shape != self.alpha_table_deg.shape:
+                raise ValueError(f"{k}: need {self.alpha_table_deg.size} values")
+            tables[k] = v
+        d = {f: getattr(self, f) for f in self.__dataclass_fields__ if f not in ("tables", "_interp")}
+        return Aircraft(tables=tables, **d)

@@ -1,0 +1,245 @@
+"""Lateral/directional equations of motion: eq. (8), state space (13)/(14), nonlinear (15).
+
+Eq. (8), linearised about level flight at α0 (Ixz = 0, decoupled from the longitudinal motion)::
+
+    dβ/dt = p sin α0 − r cos α0 + (−T δ_Tψ + q̄ S C_y)/(m V) + (g/V) cos α0 φ
+    dp/dt = q̄ S b C_l / I_x
+    dr/dt = q̄ S b C_n / I_z + T R_T δ_Tψ / I_z
+    dφ/dt = p + r tan α0
+
+with C_y, C_l, C_n from an :class:`~highalpha_env.aero.AeroModel`. A lag state C_d obeys
+τ (b/2V) dC_d/dt + C_d = C_β,d β (eq. 11), i.e. dC_d/dt = (2V/(bτ)) (C_β,d β − C_d).
+States are ``(beta, p, r, phi, <lag states>)`` in rad, rad/s and dimensionless; inputs
+``(delta_t, delta_a)`` in rad. All functions are batch first: ``x`` is ``(N, n)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .actuators import INPUT_NAMES
+from .aero import AeroModel, make_aero
+from .aircraft import G0, Aircraft
+
+RIGID_STATES = ("beta", "p", "r", "phi")
+UNITS = {"beta": "rad", "p": "rad/s", "r": "rad/s", "phi": "rad", "Cl_d": "-", "Cn_d": "-",
+         "delta_t": "rad", "delta_a": "rad"}
+
+
+@dataclass(frozen=True)
+class StateSpace:
+    """ẋ = A x + B u, y = C x + D u, with names and units of every signal."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    state_names: tuple
+    input_names: tuple
+    output_names: tuple
+
+    @property
+    def state_units(self) -> tuple:
+        return tuple(UNITS[s] for s in self.state_names)
+
+    @property
+    def input_units(self) -> tuple:
+        return tuple(UNITS[s] for s in self.input_names)
+
+    @property
+    def output_units(self) -> tuple:
+        return tuple(UNITS[s] for s in self.output_names)
+
+
+class NonFiniteError(ValueError):
+    """A state or input holds NaN or inf."""
+
+
+class SideslipRangeError(ValueError):
+    """The nonlinear model was asked outside the sideslip range of its static tables."""
+
+
+def _check_finite(name: str, v: np.ndarray):
+    if not np.isfinite(v).all():
+        bad = np.argwhere(~np.isfinite(v))[0]
+        raise NonFiniteError(f"{name} holds a non-finite value at index {tuple(int(i) for i in bad)}: "
+                             f"{v[tuple(bad)]}")
+
+
+class LateralDynamics:
+    """The lateral/directional motion of an aircraft at one trim α0 with one aerodynamic model.
+
+    Parameters
+    ----------
+    aircraft : Aircraft, optional
+        Defaults to ``delta65``.
+    aero : AeroModel or str, optional
+        An aerodynamic model or a model name (``"unsteady"``, ``"derivative"``, ``"nonlinear"``).
+    alpha_deg : float
+        Trim angle of attack α0, deg, inside the aircraft's tables.
+    k : float, optional
+        Reduced frequency when ``aero="derivative"``.
+    """
+
+    def __init__(self, aircraft: Aircraft | None = None, aero: AeroModel | str = "unsteady",
+                 alpha_deg: float = 40.0, k: float | None = None):
+        if isinstance(aero, str):
+            aero = make_aero(aircraft, aero, k)
+        elif k is not None:
+            raise ValueError("pass k only with a model name, not with an AeroModel instance")
+        self.aero = aero
+        self.aircraft = ac = aero.aircraft
+        self.alpha_deg = ac.check_alpha(alpha_deg)
+        self.fc = fc = ac.trim(self.alpha_deg)
+        self.lin = lin = aero.linear(self.alpha_deg)
+        self.state_names = RIGID_STATES + tuple(g.state_name for g in lin.lags)
+        self.n = len(self.state_names)
+        self.input_names = INPUT_NAMES
+
+        a, V, q = fc.alpha, fc.V, fc.qbar
+        S, b, m = ac.area_m2, ac.span_m, ac.mass_kg
+        ky, kl, kn = q * S / (m * V), q * S * b / ac.Ix_kgm2, q * S * b / ac.Iz_kgm2
+        hat = b / (2 * V)  # p̂ = p b/2V
+        d = lin.derivs
+        A = np.zeros((self.n, self.n))
+        B = np.zeros((self.n, 2))
+        A[0, :4] = [ky * d["Cy"]["beta"], math.sin(a) + ky * hat * d["Cy"]["p"],
+                    -math.cos(a) + ky * hat * d["Cy"]["r"], G0 / V * math.cos(a)]
+        A[1, :3] = [kl * d["Cl"]["beta"], kl * hat * d["Cl"]["p"], kl * hat * d["Cl"]["r"]]
+        A[2, :3] = [kn * d["Cn"]["beta"], kn * hat * d["Cn"]["p"], kn * hat * d["Cn"]["r"]]
+        A[3, 1:3] = [1.0, math.tan(a)]
+        B[0] = [-ac.thrust_N / (m * V), ky * d["Cy"]["da"]]
+        B[1] = [0.0, kl * d["Cl"]["da"]]
+        B[2] = [ac.thrust_N * ac.thrust_arm_m / ac.Iz_kgm2, kn * d["Cn"]["da"]]
+        moment_row = {"Cl": 1, "Cn": 2, "Cy": 0}
+        moment_gain = {"Cl": kl, "Cn": kn, "Cy": ky}
+        for i, g in enumerate(lin.lags, start=4):
+            A[moment_row[g.coefficient], i] = moment_gain[g.coefficient]
+            A[i, 0] = g.beta_d / (g.tau * hat)
+            A[i, i] = -1.0 / (g.tau * hat)
+        self.A, self.B = A, B
+        self._hat = hat
+        self._nl = aero.nonlinear_lags(self.alpha_deg) if aero.is_nonlinear else ()
+        self._beta_max = aero.beta_max()
+
+    # ------------------------------------------------------------------ linear views
+    def state_space(self) -> StateSpace:
+        """Eq. (13) (derivative model) or (14) (lag models) with y = the rigid-body states.
+
+        C ∈ R^{4×n} selects (β, p, r, φ): the paper's measurement vector (C = I₄ for the
+        derivative model). For the nonlinear model this is its linearisation at β = 0.
+        """
+        C = np.eye(4, self.n)
+        return StateSpace(self.A.copy(), self.B.copy(), C, np.zeros((4, 2)),
+                          self.state_names, self.input_names, RIGID_STATES)
+
+    def eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of A, 1/s."""
+        return np.linalg.eigvals(self.A)
+
+    # ------------------------------------------------------------------ right-hand side
+    def rhs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """ẋ for a batch: eq. (12) for linear models, eq. (15) for the nonlinear one.
+
+        Parameters
+        ----------
+        x : (N, n) array
+            States, SI units and rad (see :attr:`state_names`).
+        u : (N, 2) or (2,) array
+            Applied deflections (δ_Tψ, δ_a), rad.
+
+        Returns
+        -------
+        (N, n) array
+            Time derivatives, per s.
+        """
+        x = np.atleast_2d(np.asarray(x, float))
+        u = np.atleast_2d(np.asarray(u, float))
+        if x.shape[-1] != self.n or u.shape[-1] != 2:
+            raise ValueError(f"x must be (N, {self.n}) {self.state_names} and u (N, 2), "
+                             f"got {x.shape} and {u.shape}")
+        _check_finite("state x", x)
+        _check_finite("input u", u)
+        return self._rhs(x, u)
+
+    def _rhs(self, x, u):
+        dx = x @ self.A.T + u @ self.B.T
+        if self._nl:
+            beta = x[:, 0]
+            if np.abs(beta).max() > self._beta_max:
+                i = int(np.argmax(np.abs(beta)))
+                raise SideslipRangeError(
+                    f"beta = {math.degrees(beta[i]):.2f} deg (row {i}) is outside the nonlinear "
+                    f"model's static tables (|beta| <= {math.degrees(self._beta_max):g} deg)")
+            for j, g in enumerate(self._nl, start=4):
+                dx[:, j] = g.rate_hat(beta, x[:, j]) / self._hat
+        return dx
+
+    def aero_nonlinear_term(self, x: np.ndarray) -> np.ndarray:
+        """f(x) of eq. (15): the nonlinear model's ẋ minus its linearisation (zero for linear models)."""
+        x = np.atleast_2d(np.asarray(x, float))
+        u = np.zeros((x.shape[0], 2))
+        return self.rhs(x, u) - x @ self.A.T
+
+    # ------------------------------------------------------------------ time stepping
+    def discretize(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact discretisation of the linear model for an input ramp over one period.
+
+        With u(t) going linearly from u₀ to u₁ over [0, dt] (what the rate-limited actuator
+        applies), x₁ = Φ x₀ + Γ₀ u₀ + Γ₁ u₁ exactly. From the matrix exponential of
+        [[A dt, B dt, 0], [0, 0, I], [0, 0, 0]] acting on (x, u₀, u₁ − u₀):
+        Φ = E₁₁, Γ₁ = E₁₃, Γ₀ = E₁₂ − E₁₃. A constant input (u₀ = u₁) gives the zero-order
+        hold: Φ x₀ + (Γ₀ + Γ₁) u₀.
+
+        Returns
+        -------
+        Phi, Gamma0, Gamma1 : arrays (n, n), (n, 2), (n, 2)
+        """
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt = {dt} s must be finite and > 0")
+        n, m = self.n, 2
+        M = np.zeros((n + 2 * m, n + 2 * m))
+        M[:n, :n] = self.A * dt
+        M[:n, n:n + m] = self.B * dt
+        M[n:n + m, n + m:] = np.eye(m)
+        E = expm(M)
+        return E[:n, :n], E[:n, n:n + m] - E[:n, n + m:], E[:n, n + m:]
+
+    def stepper(self, dt: float) -> "Stepper":
+        """A batched one-period integrator: exact (FOH/ZOH) for linear models, RK4 for nonlinear."""
+        return Stepper(self, dt)
+
+
+class Stepper:
+    """Advance a batch of states over one control period with a ramped input.
+
+    ``step(x, u0, u1)`` maps (N, n) states and (N, 2) start/end deflections (rad) to the
+    states one period later. Linear models use the exact discretisation
+    (:meth:`LateralDynamics.discretize`); the nonlinear model one classical RK4 step with
+    the input at its ramp value in each stage (dt = 0.02 s is > 20× below the fastest time
+    constant, ~0.5 s for the roll mode at 40°).
+    """
+
+    def __init__(self, dyn: LateralDynamics, dt: float):
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt = {dt} s must be finite and > 0")
+        self.dyn, self.dt = dyn, float(dt)
+        self.nonlinear = bool(dyn._nl)
+        if not self.nonlinear:
+            Phi, G0_, G1 = dyn.discretize(dt)
+            self._PhiT, self._G0T, self._G1T = Phi.T.copy(), G0_.T.copy(), G1.T.copy()
+
+    def step(self, x: np.ndarray, u0: np.ndarray, u1: np.ndarray) -> np.ndarray:
+        if not self.nonlinear:
+            return x @ self._PhiT + u0 @ self._G0T + u1 @ self._G1T
+        f, h = self.dyn._rhs, self.dt
+        um = 0.5 * (u0 + u1)
+        k1 = f(x, u0)
+        k2 = f(x + 0.5 * h * k1, um)
+        k3 = f(x + 0.5 * h * k2, um)
+        k4 = f(x + h * k3, u1)
+        return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
