@@ -45,11 +45,11 @@ def eigen(ac: Aircraft, alpha: float, model: str, k=None):
     return label_modes(dyn.A, dyn.state_names)
 
 
-def findings(ac: Aircraft) -> dict:
+def findings(ac: Aircraft, alphas=(20.0, 25.0, 30.0, 35.0, 40.0)) -> dict:
     """Margins of C1–C5 (each ≥ 0 when the finding holds) and the eigenvalues behind them."""
     m = {}
     rep = {}
-    for a in (20.0, 25.0, 30.0, 35.0, 40.0):
+    for a in alphas:
         un = eigen(ac, a, "unsteady")
         de = {k: eigen(ac, a, "derivative", k) for k in PAPER_K}
         rep[a] = (un, de)
@@ -74,6 +74,13 @@ def findings(ac: Aircraft) -> dict:
                     m[f"C3@{a:g}k{k}"] = -0.01 - max(ru, rd)
                 else:
                     m[f"C3@{a:g}k{k}"] = min(rd - 0.005, ru - rd - 0.02)
+        if a == 40:
+            # Fig. 10: the controllable region must be small with aileron alone, which needs a
+            # strong aperiodic divergence; paper §IV.B.2: "the unstable system with one positive
+            # real value". Hypothetical target: one real λ in [0.6, 1.5] 1/s.
+            pos = np.sort(lam_u.real[lam_u.real > 0])
+            m["U40"] = min(pos[-1] - 0.6, 1.5 - pos[-1]) if len(pos) else -1.0
+            m["U40one"] = -pos[0] if len(pos) > 1 else 0.0
         lags = sorted(x["re"] for x in un if x["name"].startswith("lag"))
         target = {20.0: (-2.7, -1.4), 35.0: (-0.3, -0.2)}.get(a)
         if target:
@@ -82,6 +89,8 @@ def findings(ac: Aircraft) -> dict:
     # C5: k effect = mean eigenvalue shift (optimal pairing) from k = 0.026 to 0.07
     eff = {}
     for a in (25.0, 30.0, 35.0, 40.0):
+        if a not in rep:
+            rep[a] = (None, {k: eigen(ac, a, "derivative", k) for k in (0.026, 0.07)})
         de = rep[a][1]
         l1 = np.array([x["re"] + 1j * x["im"] for x in de[0.026]])
         l3 = np.array([x["re"] + 1j * x["im"] for x in de[0.07]])
@@ -125,6 +134,44 @@ def design_from(ac: Aircraft) -> dict:
     return {c: np.array([ac.table(c, a) for a in DESIGN_ALPHA]) for c in COLUMNS}
 
 
+NODE_BOUNDS = {  # physical box for one design node (see physical_penalty for the cross-node rules)
+    "Cl_beta_att": (-0.30, -0.02), "Cl_beta_d": (0.0, 0.6), "Cn_beta_att": (-0.03, 0.03),
+    "Cn_beta_d": (-0.03, 0.03), "Cl_p_att": (-0.6, -0.1), "Cl_r_att": (-0.1, 0.6),
+    "Cn_p_att": (-0.15, 0.0), "Cn_r_att": (-0.25, -0.01), "tau_l": (8.0, 70.0), "tau_n": (8.0, 70.0),
+    "Cy_beta": (-0.6, -0.2)}
+
+
+def search_node(base: Aircraft, start: dict, alpha: float, iters: int, seed: int = 0, wide: bool = False) -> dict:
+    """Differential evolution over the columns at one design node, the others held fixed."""
+    from scipy.optimize import differential_evolution
+    i = int(np.argmin(np.abs(DESIGN_ALPHA - alpha)))
+    x0 = np.array([start[c][i] for c in COLUMNS])
+    bounds = [NODE_BOUNDS[c] if wide else
+              (max(NODE_BOUNDS[c][0], x - 0.5 * abs(x) - 0.01), min(NODE_BOUNDS[c][1], x + 0.5 * abs(x) + 0.01))
+              for c, x in zip(COLUMNS, x0)]
+    x0 = np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds])
+    scale = np.array([b - a for a, b in bounds])
+
+    def unpack(z):
+        t = {c: start[c].copy() for c in COLUMNS}
+        for c, v in zip(COLUMNS, z):
+            t[c][i] = v
+        return t
+
+    def obj(z):
+        t = unpack(z)
+        try:
+            f = findings(aircraft_with(base, t), alphas=(alpha,))
+        except Exception:
+            return 1e3
+        viol = sum(min(v, 0.0) ** 2 for v in f["margins"].values())
+        return 100 * viol + 1000 * physical_penalty(t) + 1e-2 * float(np.sum(((z - x0) / scale) ** 2))
+
+    res = differential_evolution(obj, bounds, x0=x0, maxiter=iters, seed=seed, tol=1e-8, polish=True)
+    print(f"node {alpha:g}: objective {obj(x0):.4g} -> {res.fun:.4g}", file=sys.stderr)
+    return unpack(res.x)
+
+
 def search(base: Aircraft, start: dict, iters: int) -> dict:
     x0 = np.concatenate([start[c] for c in COLUMNS])
     scale = np.concatenate([np.maximum(np.abs(start[c]), 0.01 if not c.startswith("tau") else 1.0)
@@ -164,13 +211,18 @@ def report(ac: Aircraft):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--search", action="store_true")
+    ap.add_argument("--wide", action="store_true", help="search the whole physical box of the node")
+    ap.add_argument("--node", type=float, help="search only this design node (deg) by differential evolution")
     ap.add_argument("--iters", type=int, default=20000, help="maximum objective evaluations")
     a = ap.parse_args()
     ac = Aircraft.from_toml(TOML)
     if not a.search:
         report(ac)
         return
-    best = search(ac, design_from(ac), a.iters)
+    if a.node is not None:
+        best = search_node(ac, design_from(ac), a.node, min(a.iters, 400), wide=a.wide)
+    else:
+        best = search(ac, design_from(ac), a.iters)
     new = aircraft_with(ac, best)
     report(new)
     print("# design nodes at", DESIGN_ALPHA.tolist())

@@ -1,0 +1,65 @@
+"""``highalpha modes``: the JSON contract of DESIGN.md, the plot, one-line errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from highalpha_env.cli import main
+
+
+def run(args, capsys):
+    rc = main(args)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_json_shape(capsys):
+    rc, out, _ = run(["modes", "--alpha", "25", "40", "--model", "derivative", "--k", "0.026", "0.07", "--json"], capsys)
+    assert rc == 0
+    d = json.loads(out)
+    assert d["aircraft"] == "delta65"
+    assert [(c["alpha"], c["k"]) for c in d["cases"]] == [(25.0, 0.026), (25.0, 0.07), (40.0, 0.026), (40.0, 0.07)]
+    for c in d["cases"]:
+        assert c["model"] == "derivative"
+        assert len(c["eigenvalues"]) == 4 and all(len(e) == 2 for e in c["eigenvalues"])
+        assert {m["name"] for m in c["modes"]} <= {"dutch_roll", "roll", "spiral"}
+        assert all({"name", "re", "im"} <= set(m) for m in c["modes"])
+
+
+def test_unsteady_default_k_is_null_and_six_eigenvalues(capsys):
+    rc, out, _ = run(["modes", "--alpha", "35", "--json"], capsys)
+    c = json.loads(out)["cases"][0]
+    assert rc == 0 and c["k"] is None and c["model"] == "unsteady" and len(c["eigenvalues"]) == 6
+    # modes list each conjugate pair once: 5 modes for 6 eigenvalues with one Dutch-roll pair
+    assert sum(2 if m["im"] > 0 else 1 for m in c["modes"]) == 6
+
+
+def test_nonlinear_model_reports_its_linearisation(capsys):
+    _, out_n, _ = run(["modes", "--alpha", "40", "--model", "nonlinear", "--json"], capsys)
+    _, out_u, _ = run(["modes", "--alpha", "40", "--model", "unsteady", "--json"], capsys)
+    assert json.loads(out_n)["cases"][0]["eigenvalues"] == json.loads(out_u)["cases"][0]["eigenvalues"]
+
+
+def test_plot_writes_png(tmp_path, capsys):
+    f = tmp_path / "fig9.png"
+    rc, _, _ = run(["modes", "--plot", str(f)], capsys)
+    assert rc == 0 and f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f.stat().st_size > 20000
+
+
+@pytest.mark.parametrize("args,msg", [
+    (["modes", "--alpha", "60"], "alpha0 = 60.0 deg is outside the aerodynamic tables of delta65 (20..40 deg)"),
+    (["modes", "--model", "derivative", "--k", "0"], "reduced frequency k = 0.0 must be finite and > 0"),
+    (["modes", "--model", "unsteady", "--k", "0.05"], "--k applies to the derivative model only"),
+])
+def test_bad_input_one_line_nonzero_exit(capsys, args, msg):
+    rc, out, err = run(args, capsys)
+    assert rc == 2 and out == ""
+    assert msg in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_console_script_unknown_model_exits_nonzero():
+    p = subprocess.run([sys.executable, "-m", "highalpha_env.cli", "modes", "--model", "quasi"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "invalid choice: 'quasi'" in p.stderr
