@@ -1,10 +1,18 @@
 """highalpha: lateral/directional aircraft dynamics at high angle of attack."""
 
+import gymnasium as _gym
+
 from .aero import AeroModel, DerivativeModel, NonlinearModel, UnsteadyModel, make_aero
 from .aircraft import Aircraft
 from .actuators import Actuators
 from .dynamics import LateralDynamics, StateSpace
+from .env import DEPARTURE, MAX_EPISODE_STEPS, RECOVERY, BatchedLatDir, HighAlphaLatDirEnv
 
 __all__ = ["Aircraft", "AeroModel", "UnsteadyModel", "DerivativeModel", "NonlinearModel",
-           "make_aero", "LateralDynamics", "StateSpace", "Actuators"]
+           "make_aero", "LateralDynamics", "StateSpace", "Actuators",
+           "HighAlphaLatDirEnv", "BatchedLatDir", "DEPARTURE", "RECOVERY"]
 __version__ = "0.1.0"
+
+if "HighAlphaLatDir-v0" not in _gym.registry:
+    _gym.register(id="HighAlphaLatDir-v0", entry_point="highalpha_env.env:HighAlphaLatDirEnv",
+                  max_episode_steps=MAX_EPISODE_STEPS)

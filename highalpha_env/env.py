@@ -1,0 +1,613 @@
+"""The Gymnasium environment ``HighAlphaLatDir-v0`` and its batched fast path.
+
+:class:`BatchedLatDir` steps N aircraft as one ``(N, n)`` array: the actuators of
+:mod:`~highalpha_env.actuators` (amplitude ±20°, rate ±50°/s), one control period of
+:class:`~highalpha_env.dynamics.Stepper` (exact for the linear models, RK4 for the nonlinear
+one), the reward, the departure limits and the recovery criterion. :class:`HighAlphaLatDirEnv`
+is that same code with N = 1 behind the Gymnasium API; region maps and evaluations run
+:class:`BatchedLatDir` directly, so every controller is judged by the same
+:data:`DEPARTURE` limits and :data:`RECOVERY` criterion.
+
+Units: states and observations in SI and radians (rad, rad/s; lag states dimensionless),
+in the order of :attr:`LateralDynamics.state_names`; at the edges people read (the info
+dict's ``*_deg`` entries, the constants below) degrees and deg/s, and the name says so.
+
+The task (module constants, used by every evaluation)
+------------------------------------------------------
+Departure (:data:`DEPARTURE`): the episode terminates when |β| > 25°, |p| > 120°/s,
+|r| > 60°/s or |φ| > 60°. 25° keeps the nonlinear model inside its static tables (|β| ≤ 30°)
+in every RK4 stage of the step that crosses the limit: inside the limits |β̇| ≤ 2.3 rad/s
+at α0 = 40° (eq. 8, row 1, with every term at its bound), i.e. 2.7° per 0.02 s, and the
+constructor checks this bound, with 50 % margin for the motion of p and r within the step,
+for the chosen dt. The rate limits are what makes that bound finite; they mean a snap roll
+or a yaw departure (the reference LQR recovery from β0 = 20° peaks at 36°/s and 33°/s).
+60° of bank is where the small-angle gravity term (g/V) cos α0 φ of eq. (8) is 17 % off.
+
+Recovery (:data:`RECOVERY`): |β| ≤ 1°, |p| ≤ 2°/s and |r| ≤ 2°/s, on the true state (not the
+noisy measurement), held at every control sample for at least 2 s (more than half the Dutch
+roll period at α0 = 40°, 2π/2.4 s ≈ 2.6 s, so a lightly damped oscillation through the box
+does not count). ``is_success`` is true while the box has held that long and the row has not
+departed; ``recovery_time_s`` is the time the current stay in the box began (inf until then).
+φ is not part of it: bank has no restoring moment (the spiral mode, eigenvalue ≈ 0).
+
+Reward (:data:`REWARD`): per step ``-(dt / 30 s) · c`` with the quadratic cost
+``c = (β/20°)² + (p/40°/s)² + (r/40°/s)² + (φ/20°)² + 0.1 [(δ_t/20°)² + (δ_a/20°)²]`` of
+the true state and the applied deflections at the end of the step. The scales are the size
+of the disturbance (the largest start sideslip; the peak rates of the LQR recovery from it),
+so c ≈ 1 at the start of a hard case, and the 1/30 s makes the return of a full-length
+episode the time average of −c: a well-flown recovery scores about −0.02, holding the
+largest start sideslip for the whole episode −1. Departure adds −1 once (``departure_penalty``).
+
+Start (:data:`START`): |β0| uniform in 5°–20° with random sign, p0 and r0 uniform in ±5°/s,
+φ0 uniform in ±5°, lag states 0 (a sudden sideslip: the vortex flow has not yet responded,
+as in the region maps, whose "other states" are zero), actuators at 0.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import gymnasium as gym
+import numpy as np
+
+from .actuators import INPUT_NAMES, Actuators
+from .aero import AeroModel
+from .dynamics import RIGID_STATES, LateralDynamics
+
+DEFAULT_DT = 0.02  #: control period, s
+DT_MAX = 0.1  #: largest control period, s (5× below the Dutch roll period's 1/50)
+EPISODE_S = 30.0  #: nominal episode length, s (the region maps' horizon)
+MAX_EPISODE_STEPS = round(EPISODE_S / DEFAULT_DT)  #: 1500, the registered time limit
+
+#: Departure limits on the rigid-body states, deg and deg/s (module docstring).
+DEPARTURE = {"beta_deg": 25.0, "p_dps": 120.0, "r_dps": 60.0, "phi_deg": 60.0}
+#: Recovery box (deg, deg/s) and how long it must hold (s) (module docstring).
+RECOVERY = {"beta_deg": 1.0, "p_dps": 2.0, "r_dps": 2.0, "hold_s": 2.0}
+#: Default start distribution: |β0| range (deg), half-widths of p0, r0 (deg/s) and φ0 (deg).
+START = {"beta_deg": (5.0, 20.0), "p_dps": 5.0, "r_dps": 5.0, "phi_deg": 5.0}
+#: Cost scales (deg, deg/s), control weight and departure penalty (module docstring).
+REWARD = {"beta_deg": 20.0, "p_dps": 40.0, "r_dps": 40.0, "phi_deg": 20.0, "control": 0.1,
+          "departure_penalty": 1.0}
+#: Commanded inputs per ``inputs`` option; the action has one entry per commanded input.
+INPUTS = {"tv,aileron": ("delta_t", "delta_a"), "aileron": ("delta_a",)}
+OBSERVE = ("measured", "full")
+#: Observation bound of a lag state (a moment coefficient): 6× the C_l,d the vortex flow
+#: reaches at the departure sideslip at α0 = 40° (0.36/rad · 25° ≈ 0.16).
+LAG_BOUND = 1.0
+
+_OPTIONS = ("model", "alpha0", "k", "dt", "inputs", "noise", "observe", "aero", "rate_limits")
+_DEP = np.radians([DEPARTURE[f"{s}_{'deg' if s in ('beta', 'phi') else 'dps'}"] for s in RIGID_STATES])
+_REC = np.radians([RECOVERY["beta_deg"], RECOVERY["p_dps"], RECOVERY["r_dps"]])
+_COST_X = np.radians([REWARD["beta_deg"], REWARD["p_dps"], REWARD["r_dps"], REWARD["phi_deg"]]) ** -2.0
+
+
+def departed(x: np.ndarray) -> np.ndarray:
+    """Rows of ``x`` beyond the :data:`DEPARTURE` limits.
+
+    Parameters
+    ----------
+    x : (N, n) array
+        States, rad and rad/s, rigid-body states first (β, p, r, φ).
+
+    Returns
+    -------
+    (N,) bool array
+    """
+    return _departed_abs(np.abs(x[:, :4]))
+
+
+def in_recovery_box(x: np.ndarray) -> np.ndarray:
+    """Rows of ``x`` inside the :data:`RECOVERY` box (|β|, |p|, |r|; the hold time is not checked).
+
+    Parameters
+    ----------
+    x : (N, n) array
+        States, rad and rad/s, rigid-body states first.
+
+    Returns
+    -------
+    (N,) bool array
+    """
+    return _in_box_abs(np.abs(x[:, :3]))
+
+
+def _departed_abs(ax):  # ax: |(β, p, r, φ, ...)|, (N, ≥4)
+    return (ax[:, :4] > _DEP).any(axis=1)
+
+
+def _in_box_abs(ax):  # ax: |(β, p, r, ...)|, (N, ≥3)
+    return (ax[:, :3] <= _REC).all(axis=1)
+
+
+def sample_initial_states(rng: np.random.Generator, n_rows: int, state_names) -> np.ndarray:
+    """Draw start states from the :data:`START` distribution.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    n_rows : int
+        Number of start states N.
+    state_names : sequence of str
+        The model's state names (rigid-body states first; lag states start at 0).
+
+    Returns
+    -------
+    (N, n) array
+        States in rad and rad/s.
+    """
+    x = np.zeros((n_rows, len(state_names)))
+    lo, hi = START["beta_deg"]
+    x[:, 0] = np.radians(rng.uniform(lo, hi, n_rows)) * rng.choice((-1.0, 1.0), n_rows)
+    half = np.radians([START["p_dps"], START["r_dps"], START["phi_deg"]])
+    x[:, 1:4] = rng.uniform(-half, half, (n_rows, 3))
+    return x
+
+
+def _check_choice(name, value, allowed):
+    if value not in allowed:
+        raise ValueError(f"{name} = {value!r} is not allowed; allowed: {', '.join(map(repr, allowed))}")
+    return value
+
+
+def _noise_std(noise) -> np.ndarray:
+    """Sensor noise standard deviations of (β, p, r, φ) in rad, rad/s from deg, deg/s."""
+    v = np.asarray(noise, dtype=float)
+    if v.ndim > 1 or v.size not in (1, 4) or not np.all(np.isfinite(v)) or np.any(v < 0):
+        raise ValueError(f"noise = {noise!r} must be one standard deviation or four (beta, p, r, phi), "
+                         "finite and >= 0, in deg and deg/s")
+    return np.radians(np.broadcast_to(v.ravel(), (4,))).copy()
+
+
+class BatchedLatDir:
+    """N aircraft stepped as one array: the code behind :class:`HighAlphaLatDirEnv`.
+
+    Parameters
+    ----------
+    model : {"unsteady", "derivative", "nonlinear"}, optional
+        Aerodynamic model (default ``"unsteady"``); exclusive with ``aero``.
+    alpha0 : float
+        Trim angle of attack, deg, inside the aircraft's tables (20–40 for delta65).
+    k : float, optional
+        Reduced frequency of the derivative model (default 0.046).
+    dt : float
+        Control period, s, 0 < dt ≤ 0.1 (the nonlinear model needs dt small enough that one
+        step cannot carry β from the departure limit out of its tables; module docstring).
+    inputs : {"tv,aileron", "aileron"}
+        Commanded inputs. With ``"aileron"`` the action has one entry (δ_a) and the thrust
+        vector is commanded to 0.
+    noise : float or sequence of 4 floats
+        Standard deviation of white Gaussian noise on the measured β, p, r, φ, in deg and
+        deg/s (default 0). The actuator positions and the lag states are exact.
+    observe : {"measured", "full"}
+        ``"measured"``: (β, p, r, φ, δ_t, δ_a) applied; ``"full"`` inserts the lag states
+        after φ (privileged: C_l,d and C_n,d cannot be measured in flight).
+    aero : AeroModel, optional
+        An aerodynamic model instance (e.g. fitted by :mod:`highalpha_env.sysid`); exclusive
+        with ``model`` and ``k``. Its lag states may be any number.
+    rate_limits : bool
+        ``False`` removes the 50°/s rate limit (amplitude limit only), for the paper's Fig. 10b.
+    duration_s : float
+        Rows are ``truncated`` once this much time has passed (default 30 s; inf: never).
+
+    Attributes
+    ----------
+    dyn : LateralDynamics
+    actuators : Actuators
+    dt : float
+        Control period, s.
+    state_names, obs_names, input_names : tuple of str
+        Names of the states, the observation entries and the commanded inputs (action entries).
+    x : (N, n) array
+        Current true states after :meth:`reset`.
+    delta : (N, 2) array
+        Current applied deflections (δ_t, δ_a), rad.
+    done : (N,) bool array
+        Rows that have departed (frozen: no longer integrated).
+    t : float
+        Time since :meth:`reset`, s.
+    rng : numpy.random.Generator
+        Sensor noise generator (set by ``reset(seed=...)``).
+    """
+
+    def __init__(self, *, model: str | None = None, alpha0: float = 40.0, k: float | None = None,
+                 dt: float = DEFAULT_DT, inputs: str = "tv,aileron", noise=0.0,
+                 observe: str = "measured", aero: AeroModel | None = None, rate_limits: bool = True,
+                 duration_s: float = EPISODE_S, **unknown):
+        if unknown:
+            raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))}; allowed: {', '.join(_OPTIONS)}")
+        if aero is not None:
+            if model is not None or k is not None:
+                raise ValueError("pass either aero=<AeroModel> or model=/k=, not both")
+            if not isinstance(aero, AeroModel):
+                raise TypeError(f"aero must be an AeroModel instance, got {type(aero).__name__}")
+        else:
+            aero = "unsteady" if model is None else model
+            if not isinstance(aero, str):
+                raise TypeError(f"model must be a model name, got {type(model).__name__}; "
+                                "pass AeroModel instances as aero=")
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise ValueError(f"dt = {dt!r} must be a number of seconds") from None
+        if not 0.0 < dt <= DT_MAX:
+            raise ValueError(f"dt = {dt!r} s is outside 0 < dt <= {DT_MAX} s")
+        if not isinstance(rate_limits, (bool, np.bool_)):
+            raise TypeError(f"rate_limits must be True or False, got {rate_limits!r}")
+        if not duration_s > 0:
+            raise ValueError(f"duration_s = {duration_s!r} must be > 0 s")
+        self.inputs = _check_choice("inputs", inputs, tuple(INPUTS))
+        self.observe = _check_choice("observe", observe, OBSERVE)
+        self.dyn = dyn = LateralDynamics(aero=aero, alpha_deg=alpha0, k=k)
+        self.alpha_deg, self.dt, self.duration_s = dyn.alpha_deg, dt, float(duration_s)
+        self.state_names, self.n = dyn.state_names, dyn.n
+        self.stepper = dyn.stepper(dt)
+        self.actuators = Actuators.from_aircraft(dyn.aircraft, rate_limits=bool(rate_limits))
+        self._check_dt_for_tables()
+
+        self.input_names = INPUTS[inputs]
+        self._input_idx = [INPUT_NAMES.index(s) for s in self.input_names]
+        self.act_dim = len(self.input_names)
+        self._a2c = np.zeros((self.act_dim, 2))  # command (rad) = action @ _a2c
+        self._a2c[range(self.act_dim), self._input_idx] = self.actuators.max_rad[self._input_idx]
+        self.obs_names = (self.state_names if observe == "full" else RIGID_STATES) + INPUT_NAMES
+        self.noise_std = _noise_std(noise)
+        self._noisy = bool(np.any(self.noise_std > 0))
+        lag_high = np.full(self.n - 4 if observe == "full" else 0, LAG_BOUND)
+        self.obs_high = np.concatenate((2.0 * _DEP, lag_high, self.actuators.max_rad))
+        # reward = rd² @ _neg_cost for rd = (β, p, r, φ, δ_t, δ_a): −(dt/30 s) · c
+        self._neg_cost = -(dt / EPISODE_S) * np.concatenate(
+            (_COST_X, REWARD["control"] / self.actuators.max_rad ** 2))
+        self._hold = math.ceil(RECOVERY["hold_s"] / dt - 1e-9)  # samples the box must hold
+        self._k_max = self.duration_s / dt - 1e-9
+        self.rng = np.random.default_rng()
+        self.x = None
+
+    def _check_dt_for_tables(self):
+        """Raise if one step from the departure limits could carry β outside the model's tables."""
+        beta_max = self.dyn.aero.beta_max()
+        if not math.isfinite(beta_max):
+            return
+        A, B = self.dyn.A, self.dyn.B
+        rate = (np.abs(A[0, :4]) @ _DEP + np.abs(A[0, 4:]).sum() * LAG_BOUND
+                + np.abs(B[0]) @ self.actuators.max_rad)  # largest |dβ/dt| inside the limits, rad/s
+        reach = _DEP[0] + 1.5 * rate * self.dt
+        if reach > beta_max:
+            dt_ok = (beta_max - _DEP[0]) / (1.5 * rate)
+            raise ValueError(
+                f"dt = {self.dt} s is too long for the {self.dyn.aero.name} model: from the departure "
+                f"limits one step can move beta to {math.degrees(reach):.1f} deg, outside its tables "
+                f"(|beta| <= {math.degrees(beta_max):g} deg); use dt <= {math.floor(dt_ok * 1e4) / 1e4} s")
+
+    # ------------------------------------------------------------------ action mapping
+    def action_to_command_rad(self, action) -> np.ndarray:
+        """Commanded deflections (δ_t, δ_a) in rad for an action in [-1, 1]^act_dim.
+
+        command = action · 20° on each commanded input (``inputs="aileron"``: δ_t command 0).
+
+        Parameters
+        ----------
+        action : (..., act_dim) array
+
+        Returns
+        -------
+        (..., 2) array, rad
+        """
+        a = np.asarray(action, dtype=float)
+        if a.shape[-1:] != (self.act_dim,):
+            raise ValueError(f"action must have shape (..., {self.act_dim}) {self.input_names}, got {a.shape}")
+        if not np.abs(a).max(initial=0.0) <= 1.0:
+            self._bad_action(a)
+        return a @ self._a2c
+
+    def command_to_action(self, command_rad, saturate: bool = False) -> np.ndarray:
+        """The action that commands ``command_rad`` (the inverse of :meth:`action_to_command_rad`).
+
+        Parameters
+        ----------
+        command_rad : (..., 2) array
+            Commanded (δ_t, δ_a), rad. With ``inputs="aileron"`` the δ_t entry is ignored.
+        saturate : bool
+            ``True`` limits commands beyond ±20° to ±20° (the command saturation of a
+            saturated control law, identical to what the actuator would do); ``False`` raises.
+
+        Returns
+        -------
+        (..., act_dim) array in [-1, 1]
+        """
+        u = np.asarray(command_rad, dtype=float)
+        if u.shape[-1:] != (2,):
+            raise ValueError(f"command must have shape (..., 2) {INPUT_NAMES}, got {u.shape}")
+        a = u[..., self._input_idx] / self.actuators.max_rad[self._input_idx]
+        if saturate:
+            return np.clip(a, -1.0, 1.0)
+        if not np.abs(a).max(initial=0.0) <= 1.0:
+            raise ValueError(f"command {np.degrees(u).tolist()} deg exceeds the ±20° deflection limit "
+                             "(pass saturate=True for a saturated control law)")
+        return a
+
+    def _bad_action(self, a):
+        bad = np.argwhere(~(np.abs(a) <= 1.0))[0]
+        raise ValueError(f"action {a.tolist()} holds {a[tuple(bad)]} at index {tuple(int(i) for i in bad)}; "
+                         f"actions must be finite and in [-1, 1] (command / 20°) for {self.input_names}")
+
+    # ------------------------------------------------------------------ states
+    def state_vector(self, x0) -> np.ndarray:
+        """A state (n,) in SI/rad from a mapping ``{name: value}`` (missing names 0) or a sequence."""
+        if isinstance(x0, Mapping):
+            unknown = set(x0) - set(self.state_names)
+            if unknown:
+                raise ValueError(f"x0 has unknown state(s) {sorted(unknown)}; states of this model: "
+                                 f"{self.state_names} (SI units, rad)")
+            v = np.zeros(self.n)
+            for name, val in x0.items():
+                v[self.state_names.index(name)] = val
+        else:
+            v = np.array(x0, dtype=float)
+            if v.shape != (self.n,):
+                raise ValueError(f"x0 must have shape ({self.n},) {self.state_names}, got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"x0 = {v.tolist()} holds a non-finite value")
+        return v
+
+    def reset(self, x0: np.ndarray, delta0: np.ndarray | None = None, seed: int | None = None) -> np.ndarray:
+        """Start N rows at exactly ``x0``.
+
+        Parameters
+        ----------
+        x0 : (N, n) array
+            Initial states, SI units and rad. Rows already beyond the :data:`DEPARTURE`
+            limits start as departed (``done``, frozen, never successful).
+        delta0 : (N, 2) array, optional
+            Initial applied deflections, rad, within ±20° (default 0).
+        seed : int, optional
+            Seeds the sensor noise generator.
+
+        Returns
+        -------
+        (N, obs_dim) array
+            Observations.
+        """
+        x = np.array(x0, dtype=float)
+        if x.ndim != 2 or x.shape[1] != self.n:
+            raise ValueError(f"x0 must have shape (N, {self.n}) {self.state_names}, got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"x0 holds a non-finite value in row {int(np.argwhere(~np.isfinite(x))[0, 0])}")
+        d = np.zeros((len(x), 2)) if delta0 is None else np.array(delta0, dtype=float)
+        if d.shape != (len(x), 2):
+            raise ValueError(f"delta0 must have shape ({len(x)}, 2) {INPUT_NAMES}, got {d.shape}")
+        if not np.all(np.abs(d) <= self.actuators.max_rad):
+            raise ValueError(f"delta0 must be finite and within ±{np.degrees(self.actuators.max_rad[0]):g} deg")
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self.x, self.delta, self.k = x, d, 0
+        self.done = departed(x)
+        self._any_done = bool(self.done.any())
+        # _entry: first sample of the current stay in the recovery box (k + 1 while outside)
+        self._entry = np.where(in_recovery_box(x), 0, 1)
+        return self._observe(x, d, np.concatenate((x[:, :4], d), axis=1))
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    def _observe(self, x, d, rd):
+        """Observation from states x, deflections d and rd = (β, p, r, φ, δ_t, δ_a) (the measured one)."""
+        obs = np.concatenate((x, d), axis=1) if self.observe == "full" else rd
+        if self._noisy:
+            obs[:, :4] += self.rng.standard_normal((len(x), 4)) * self.noise_std
+        return obs
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray):
+        """Advance every live row by one control period.
+
+        Parameters
+        ----------
+        actions : (N, act_dim) array
+            Actions in [-1, 1] (command / 20°, see :meth:`action_to_command_rad`); NaN or
+            out-of-range actions raise. Actions of departed rows are ignored.
+
+        Returns
+        -------
+        obs : (N, obs_dim) array
+        reward : (N,) array
+            0 for rows departed before this step.
+        terminated : (N,) bool array
+            Rows that have departed, at this step or before (those are frozen).
+        truncated : (N,) bool array
+            Live rows, once ``duration_s`` has passed.
+        info : dict of arrays
+            ``state`` (N, n) true states; ``actuators_deg`` and ``commands_deg`` (N, 2) applied
+            and commanded (δ_t, δ_a), deg; ``is_success`` (N,) bool and ``recovery_time_s``
+            (N,) s (inf while not recovered), by the :data:`RECOVERY` criterion.
+        """
+        a = np.asarray(actions, dtype=float)
+        if a.shape != (len(self.x), self.act_dim):
+            raise ValueError(f"actions must have shape ({len(self.x)}, {self.act_dim}) {self.input_names}, "
+                             f"got {a.shape}")
+        if not np.abs(a).max(initial=0.0) <= 1.0:  # also false for NaN
+            self._bad_action(a)
+        cmd = a @ self._a2c
+        d0, done0, any_done0 = self.delta, self.done, self._any_done
+        d = self.actuators.step(d0, cmd, self.dt)
+        if any_done0:  # freeze departed rows: integrate only the live ones
+            live = ~done0
+            d[done0] = d0[done0]
+            x = self.x.copy()
+            if live.any():
+                x[live] = self.stepper.step(x[live], d0[live], d[live])
+        else:
+            x = self.stepper.step(self.x, d0, d)
+        self.x, self.delta = x, d
+        self.k = k = self.k + 1
+
+        rd = np.concatenate((x[:, :4], d), axis=1)  # (β, p, r, φ, δ_t, δ_a)
+        ard = np.abs(rd)
+        reward = (ard * ard) @ self._neg_cost
+        dep = _departed_abs(ard)
+        entry = np.where(_in_box_abs(ard), self._entry, k + 1)
+        if any_done0:
+            reward[done0] = 0.0
+            entry[done0] = self._entry[done0]
+        self._any_done = any_dep = bool(dep.any())
+        if any_dep:
+            reward -= REWARD["departure_penalty"] * (dep & ~done0)
+            dep |= done0
+        self.done, self._entry = dep, entry
+        success = entry <= k - self._hold
+        if any_dep:
+            success &= ~dep
+        info = {"state": x.copy(), "actuators_deg": np.degrees(d), "commands_deg": np.degrees(cmd),
+                "is_success": success, "recovery_time_s": np.where(success, entry * self.dt, np.inf)}
+        truncated = ~dep if k >= self._k_max else np.zeros(len(x), dtype=bool)
+        return self._observe(x, d, rd), reward, dep, truncated, info
+
+
+class HighAlphaLatDirEnv(gym.Env):
+    """Recover a 65° delta wing at high angle of attack from a large sideslip.
+
+    The lateral/directional motion (eq. 8) of the paper's aircraft, trimmed in level flight
+    at α0, with thrust-vector yaw δ_t and aileron δ_a through saturated, rate-limited
+    actuators (|δ| ≤ 20°, |δ̇| ≤ 50°/s). At α0 = 40° the unsteady model is aperiodically
+    unstable (eigenvalue +0.16 1/s): left alone, a sideslip grows until departure.
+    Everything below is :class:`BatchedLatDir` with one row; the numbers are the module
+    constants (see the module docstring for why they are what they are).
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``: commanded deflection / 20°. With ``inputs="aileron"``,
+    ``Box(-1, 1, (1,))`` (δ_a only; δ_t is commanded to 0). The applied deflection follows
+    the command at ≤ 50°/s (``env.unwrapped.action_to_command_rad`` maps actions to rad).
+    NaN or out-of-range actions raise ``ValueError``.
+
+    | Num | Action                              | Min | Max |
+    |-----|-------------------------------------|-----|-----|
+    | 0   | thrust-vector yaw command δ_t / 20° | -1  | 1   |
+    | 1   | aileron command δ_a / 20°           | -1  | 1   |
+
+    ## Observation Space
+
+    ``Box(float64)``, physical and unscaled. ``observe="measured"`` (default; what sensors
+    give on a real aircraft, with optional Gaussian noise ``noise`` on entries 0–3):
+
+    | Num | Observation               | Unit  | Min   | Max  |
+    |-----|---------------------------|-------|-------|------|
+    | 0   | sideslip β                | rad   | -50°  | 50°  |
+    | 1   | roll rate p               | rad/s | -240° | 240° |
+    | 2   | yaw rate r                | rad/s | -120° | 120° |
+    | 3   | bank angle φ              | rad   | -120° | 120° |
+    | 4   | applied δ_t               | rad   | -20°  | 20°  |
+    | 5   | applied δ_a               | rad   | -20°  | 20°  |
+
+    ``observe="full"`` inserts the lag states C_l,d, C_n,d (dimensionless, ±1; as many as the
+    model has) after φ. Bounds are twice the departure limits, so even the terminal
+    observation lies inside.
+
+    ## Rewards
+
+    ``-(dt/30 s) · [(β/20°)² + (p/40°/s)² + (r/40°/s)² + (φ/20°)² + 0.1 ((δ_t/20°)² + (δ_a/20°)²)]``
+    per step, on the true state; −1 more at departure. A full episode's return is the time
+    average of the bracket: ≈ −0.02 for a good recovery, −1 for sitting at 20° of sideslip.
+
+    ## Starting State
+
+    |β0| uniform in 5°–20° with random sign; p0, r0 uniform in ±5°/s; φ0 in ±5°; lag states
+    and deflections 0. ``reset(options={"x0": {"beta": 0.2, ...}})`` sets the state exactly
+    (SI/rad, missing states 0; or a sequence in ``state_names`` order); ``"delta0"`` (rad, (2,))
+    sets the initial deflections. Start states beyond the departure limits raise.
+
+    ## Episode End
+
+    Termination (departure): |β| > 25°, |p| > 120°/s, |r| > 60°/s or |φ| > 60°.
+    Truncation: 1500 steps (30 s at the default dt; for another dt pass
+    ``max_episode_steps=round(30 / dt)`` to ``gym.make``). ``info["is_success"]``: |β| ≤ 1°,
+    |p| ≤ 2°/s, |r| ≤ 2°/s held for ≥ 2 s (the episode goes on; read it at the end).
+
+    ## Info
+
+    ``state`` (n,) true state, SI/rad; ``state_names``; ``actuators_deg`` applied and
+    ``commands_deg`` commanded (δ_t, δ_a), deg; ``is_success``; ``recovery_time_s`` (start of
+    the current stay in the recovery box, s; inf while not recovered).
+
+    ## Arguments
+
+    ``gym.make("HighAlphaLatDir-v0", model="unsteady", alpha0=40, k=None, dt=0.02,
+    inputs="tv,aileron", noise=0.0, observe="measured", aero=None, rate_limits=True)``;
+    see :class:`BatchedLatDir` for each. Unknown options raise ``TypeError``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": round(1 / DEFAULT_DT)}
+
+    def __init__(self, render_mode: str | None = None, **options):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode = {render_mode!r}; allowed: None, 'rgb_array' (for 3D "
+                             "recordings use highalpha_env.recording.RerunRecorder)")
+        if "duration_s" in options:
+            raise TypeError("unknown option duration_s; the episode length is max_episode_steps of gym.make")
+        self.render_mode = render_mode
+        self.core = core = BatchedLatDir(duration_s=math.inf, **options)
+        self.metadata = {**self.metadata, "render_fps": 1.0 / core.dt}
+        self.dyn, self.actuators, self.dt = core.dyn, core.actuators, core.dt
+        self.alpha_deg, self.state_names, self.obs_names = core.alpha_deg, core.state_names, core.obs_names
+        self.input_names = core.input_names
+        self.action_to_command_rad, self.command_to_action = core.action_to_command_rad, core.command_to_action
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (core.act_dim,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-core.obs_high, core.obs_high, dtype=np.float64)
+        self._act_shape = (core.act_dim,)
+
+    def render(self):
+        """An RGB frame (120 × 240 × 3, uint8): rear view with bank φ, top view with sideslip β.
+
+        Left: the wing seen from behind, rolled by φ (right wing down for φ > 0), with its fin.
+        Right: the wing seen from above, nose up the page, and the airspeed direction swung by
+        β (to the right for β > 0: the wind comes from the right). Angles are drawn true.
+        """
+        if self.render_mode != "rgb_array":
+            raise RuntimeError(f"render() needs render_mode='rgb_array', this env has {self.render_mode!r}")
+        img = np.full((120, 240, 3), 255, dtype=np.uint8)
+        beta, phi = self.core.x[0, 0], self.core.x[0, 3]
+        c, s = math.cos(phi), math.sin(phi)
+        segs = [((60, 60), (60 + 50 * c, 60 + 50 * s), (0, 0, 0)), ((60, 60), (60 - 50 * c, 60 - 50 * s), (0, 0, 0)),
+                ((60, 60), (60 + 20 * s, 60 - 20 * c), (0, 0, 0)),  # fin, up in body axes
+                ((180, 15), (135, 95), (0, 0, 0)), ((180, 15), (225, 95), (0, 0, 0)),
+                ((135, 95), (225, 95), (0, 0, 0)),  # delta planform, apex up
+                ((180, 60), (180 + 45 * math.sin(beta), 60 - 45 * math.cos(beta)), (200, 30, 30))]
+        for (x0, y0), (x1, y1), color in segs:
+            u = np.linspace(0.0, 1.0, 120)[:, None]
+            px = np.rint((1 - u) * (x0, y0) + u * (x1, y1)).astype(int)
+            for dx, dy in ((0, 0), (1, 0), (0, 1)):
+                img[px[:, 1] + dy, px[:, 0] + dx] = color  # every segment lies inside the frame
+        return img
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = {} if options is None else options
+        unknown = set(options) - {"x0", "delta0"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: 'x0', 'delta0'")
+        core = self.core
+        core.rng = self.np_random
+        x0 = options.get("x0")
+        x = (sample_initial_states(self.np_random, 1, self.state_names) if x0 is None
+             else core.state_vector(x0)[None])
+        if np.any(np.abs(x[0, 4:]) > LAG_BOUND):
+            raise ValueError(f"x0 lag states {x[0, 4:].tolist()} exceed ±{LAG_BOUND} (observation bounds)")
+        delta0 = options.get("delta0")
+        obs = core.reset(x, None if delta0 is None else np.asarray(delta0, dtype=float).reshape(1, -1))
+        if core.done[0]:
+            raise ValueError(f"x0 (beta, p, r, phi) = {np.degrees(x[0, :4]).round(3).tolist()} deg, deg/s "
+                             f"is beyond the departure limits {DEPARTURE}")
+        d = np.degrees(core.delta[0])
+        return obs[0], {"state": x[0].copy(), "state_names": self.state_names, "actuators_deg": d,
+                        "commands_deg": d.copy(), "is_success": False, "recovery_time_s": math.inf}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=float)
+        if a.shape != self._act_shape:
+            raise ValueError(f"action must have shape {self._act_shape} {self.input_names}, got {a.shape}")
+        obs, reward, term, _, info = self.core.step(a[None])
+        return obs[0], float(reward[0]), bool(term[0]), False, {
+            "state": info["state"][0], "state_names": self.state_names,
+            "actuators_deg": info["actuators_deg"][0], "commands_deg": info["commands_deg"][0],
+            "is_success": bool(info["is_success"][0]), "recovery_time_s": float(info["recovery_time_s"][0])}
