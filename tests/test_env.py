@@ -219,38 +219,39 @@ def test_departure_limits_each_terminate():
 
 
 # ---------------------------------------------------------------------------- recovery criterion
-def _recovery_by_definition(states, dt):
-    """is_success / recovery_time at the last sample, recomputed from a trajectory by brute force."""
-    inside = [bool(np.all(np.abs(s[:3]) <= np.radians([RECOVERY["beta_deg"], RECOVERY["p_dps"],
-                                                         RECOVERY["r_dps"]]))) for s in states]
+def _recovery_by_definition(inside, dt):
+    """is_success / recovery_time at the last sample, recomputed by brute force from the
+    per-sample flags "inside the box" of a whole trajectory."""
     if not inside[-1]:
         return False, math.inf
     j = len(inside) - 1
     while j > 0 and inside[j - 1]:
         j -= 1
-    held = (len(inside) - 1 - j) * dt
-    return held >= RECOVERY["hold_s"] - 1e-9, j * dt if held >= RECOVERY["hold_s"] - 1e-9 else math.inf
+    held = (len(inside) - 1 - j) * dt >= RECOVERY["hold_s"] - 1e-9
+    return held, j * dt if held else math.inf
 
 
 def test_is_success_is_the_documented_held_recovery_criterion():
     env = make(observe="full")
     u = env.unwrapped
     K = lqr_gain(u.dyn)
+    box = np.radians([RECOVERY["beta_deg"], RECOVERY["p_dps"], RECOVERY["r_dps"]])
     rng = np.random.default_rng(0)
     # LQR with bursts of random kicks: the state enters, leaves and re-enters the box
     kick = lambda k: (k // 150) % 3 == 1  # noqa: E731
     obs, info = env.reset(seed=0, options={"x0": {"beta": 3 * DEG}})
-    states, seen = [info["state"]], set()
+    inside, history = [bool(np.all(np.abs(info["state"][:3]) <= box))], []
     for k in range(MAX_EPISODE_STEPS):
         a = rng.uniform(-0.3, 0.3, 2) if kick(k) else u.command_to_action(-K @ obs[:6], saturate=True)
         obs, _, term, _, info = env.step(a.astype(np.float32))
-        states.append(info["state"])
-        success, t_rec = _recovery_by_definition(states, u.dt)
+        inside.append(bool(np.all(np.abs(info["state"][:3]) <= box)))
+        success, t_rec = _recovery_by_definition(inside, u.dt)
         assert info["is_success"] is success, k
         assert info["recovery_time_s"] == pytest.approx(t_rec, abs=1e-9), k
-        seen.add(info["is_success"])
+        history.append(success)
         assert not term
-    assert seen == {True, False}
+    lost = [k for k in range(1, len(history)) if history[k - 1] and not history[k]]
+    assert history[-1] and lost, "recovered, lost it to a kick, recovered again"
 
 
 def test_in_recovery_box_bounds():
