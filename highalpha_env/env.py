@@ -30,13 +30,16 @@ does not count). ``is_success`` is true while the box has held that long and the
 departed; ``recovery_time_s`` is the time the current stay in the box began (inf until then).
 φ is not part of it: bank has no restoring moment (the spiral mode, eigenvalue ≈ 0).
 
-Reward (:data:`REWARD`): per step ``-(dt / 30 s) · c`` with the quadratic cost
-``c = (β/20°)² + (p/40°/s)² + (r/40°/s)² + (φ/20°)² + 0.1 [(δ_t/20°)² + (δ_a/20°)²]`` of
-the true state and the applied deflections at the end of the step. The scales are the size
-of the disturbance (the largest start sideslip; the peak rates of the LQR recovery from it),
-so c ≈ 1 at the start of a hard case, and the 1/30 s makes the return of a full-length
-episode the time average of −c: a well-flown recovery scores about −0.02, holding the
-largest start sideslip for the whole episode −1. Departure adds −1 once (``departure_penalty``).
+Reward (:data:`REWARD`): per step ``-(dt / 30 s) · c`` with the quadratic cost of the true
+state and the applied deflections at the end of the step,
+``c = (β/25°)² + (p/120°/s)² + (r/60°/s)² + (φ/60°)² + 0.1 [(δ_t/20°)² + (δ_a/20°)²]``:
+each state term is the squared fraction of that state's departure margin used (1 at the
+limit), so inside the envelope c ≤ c_max = 4.2. The 1/30 s makes the return of a
+full-length episode the time average of −c: a well-flown recovery scores near zero (the
+full-state LQR with Q = I, R = I at α0 = 40°: −0.004 from β0 = 10°, −0.05 from 20°, which
+saturates the actuators), sitting at the departure limits for the whole episode −4.2. Departure
+costs ``departure_penalty`` = c_max once, the most the rest of any episode could cost, so
+departing early is never cheaper than flying on.
 
 Start (:data:`START`): |β0| uniform in 5°–20° with random sign, p0 and r0 uniform in ±5°/s,
 φ0 uniform in ±5°, lag states 0 (a sudden sideslip: the vortex flow has not yet responded,
@@ -66,9 +69,10 @@ DEPARTURE = {"beta_deg": 25.0, "p_dps": 120.0, "r_dps": 60.0, "phi_deg": 60.0}
 RECOVERY = {"beta_deg": 1.0, "p_dps": 2.0, "r_dps": 2.0, "hold_s": 2.0}
 #: Default start distribution: |β0| range (deg), half-widths of p0, r0 (deg/s) and φ0 (deg).
 START = {"beta_deg": (5.0, 20.0), "p_dps": 5.0, "r_dps": 5.0, "phi_deg": 5.0}
-#: Cost scales (deg, deg/s), control weight and departure penalty (module docstring).
-REWARD = {"beta_deg": 20.0, "p_dps": 40.0, "r_dps": 40.0, "phi_deg": 20.0, "control": 0.1,
-          "departure_penalty": 1.0}
+#: Control weight (per input at full deflection) and departure penalty = c_max (module docstring);
+#: the state scales are the DEPARTURE limits.
+REWARD = {"control": 0.1}
+REWARD["departure_penalty"] = 4.0 + 2.0 * REWARD["control"]
 #: Commanded inputs per ``inputs`` option; the action has one entry per commanded input.
 INPUTS = {"tv,aileron": ("delta_t", "delta_a"), "aileron": ("delta_a",)}
 OBSERVE = ("measured", "full")
@@ -76,10 +80,12 @@ OBSERVE = ("measured", "full")
 #: reaches at the departure sideslip at α0 = 40° (0.36/rad · 25° ≈ 0.16).
 LAG_BOUND = 1.0
 
+#: BatchedLatDir attributes the env exposes as its own (``env.unwrapped.<name>``).
+_SHARED = ("dyn", "actuators", "dt", "alpha_deg", "state_names", "observation_names", "input_names",
+           "input_indices", "command_scale_rad", "action_to_command_rad", "command_to_action")
 _OPTIONS = ("model", "alpha0", "k", "dt", "inputs", "noise", "observe", "aero", "rate_limits")
 _DEP = np.radians([DEPARTURE[f"{s}_{'deg' if s in ('beta', 'phi') else 'dps'}"] for s in RIGID_STATES])
 _REC = np.radians([RECOVERY["beta_deg"], RECOVERY["p_dps"], RECOVERY["r_dps"]])
-_COST_X = np.radians([REWARD["beta_deg"], REWARD["p_dps"], REWARD["r_dps"], REWARD["phi_deg"]]) ** -2.0
 
 
 def departed(x: np.ndarray) -> np.ndarray:
@@ -103,21 +109,27 @@ def in_recovery_box(x: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     x : (N, n) array
-        States, rad and rad/s, rigid-body states first.
+        States, rad and rad/s, rigid-body states first (β, p, r, φ).
 
     Returns
     -------
     (N,) bool array
     """
-    return _in_box_abs(np.abs(x[:, :3]))
+    return _in_box_abs(np.abs(x[:, :4]))
+
+
+# Row-wise any/all of 4 booleans as one 4-byte word: a fresh comparison result is C-contiguous,
+# so its (N, 4) bytes view as (N, 1) uint32 — 2–3× faster than .any(axis=1) for large N.
+_ALL4 = np.frombuffer(np.ones(4, dtype=bool).tobytes(), dtype=np.uint32)[0]
+_REC4 = np.append(_REC, np.inf)  # bank is not part of the recovery box
 
 
 def _departed_abs(ax):  # ax: |(β, p, r, φ, ...)|, (N, ≥4)
-    return (ax[:, :4] > _DEP).any(axis=1)
+    return (ax[:, :4] > _DEP).view(np.uint32)[:, 0] != 0
 
 
-def _in_box_abs(ax):  # ax: |(β, p, r, ...)|, (N, ≥3)
-    return (ax[:, :3] <= _REC).all(axis=1)
+def _in_box_abs(ax):  # ax: |(β, p, r, φ, ...)|, (N, ≥4)
+    return (ax[:, :4] <= _REC4).view(np.uint32)[:, 0] == _ALL4
 
 
 def sample_initial_states(rng: np.random.Generator, n_rows: int, state_names) -> np.ndarray:
@@ -196,8 +208,13 @@ class BatchedLatDir:
     actuators : Actuators
     dt : float
         Control period, s.
-    state_names, obs_names, input_names : tuple of str
+    state_names, observation_names, input_names : tuple of str
         Names of the states, the observation entries and the commanded inputs (action entries).
+    input_indices : tuple of int
+        Positions of the commanded inputs in (δ_t, δ_a).
+    command_scale_rad : float
+        The deflection limit δ_max (20°) in rad: command = action · command_scale_rad on each
+        commanded input, 0 on the others.
     x : (N, n) array
         Current true states after :meth:`reset`.
     delta : (N, 2) array
@@ -246,18 +263,19 @@ class BatchedLatDir:
         self._check_dt_for_tables()
 
         self.input_names = INPUTS[inputs]
-        self._input_idx = [INPUT_NAMES.index(s) for s in self.input_names]
+        self.input_indices = tuple(INPUT_NAMES.index(s) for s in self.input_names)
         self.act_dim = len(self.input_names)
+        self.command_scale_rad = math.radians(dyn.aircraft.deflection_max_deg)  # action 1 commands this
         self._a2c = np.zeros((self.act_dim, 2))  # command (rad) = action @ _a2c
-        self._a2c[range(self.act_dim), self._input_idx] = self.actuators.max_rad[self._input_idx]
-        self.obs_names = (self.state_names if observe == "full" else RIGID_STATES) + INPUT_NAMES
+        self._a2c[range(self.act_dim), self.input_indices] = self.command_scale_rad
+        self.observation_names = (self.state_names if observe == "full" else RIGID_STATES) + INPUT_NAMES
         self.noise_std = _noise_std(noise)
         self._noisy = bool(np.any(self.noise_std > 0))
         lag_high = np.full(self.n - 4 if observe == "full" else 0, LAG_BOUND)
         self.obs_high = np.concatenate((2.0 * _DEP, lag_high, self.actuators.max_rad))
         # reward = rd² @ _neg_cost for rd = (β, p, r, φ, δ_t, δ_a): −(dt/30 s) · c
         self._neg_cost = -(dt / EPISODE_S) * np.concatenate(
-            (_COST_X, REWARD["control"] / self.actuators.max_rad ** 2))
+            (_DEP ** -2.0, REWARD["control"] / self.actuators.max_rad ** 2))
         self._hold = math.ceil(RECOVERY["hold_s"] / dt - 1e-9)  # samples the box must hold
         self._k_max = self.duration_s / dt - 1e-9
         self.rng = np.random.default_rng()
@@ -318,7 +336,7 @@ class BatchedLatDir:
         u = np.asarray(command_rad, dtype=float)
         if u.shape[-1:] != (2,):
             raise ValueError(f"command must have shape (..., 2) {INPUT_NAMES}, got {u.shape}")
-        a = u[..., self._input_idx] / self.actuators.max_rad[self._input_idx]
+        a = u[..., list(self.input_indices)] / self.command_scale_rad
         if saturate:
             return np.clip(a, -1.0, 1.0)
         if not np.abs(a).max(initial=0.0) <= 1.0:
@@ -506,9 +524,11 @@ class HighAlphaLatDirEnv(gym.Env):
 
     ## Rewards
 
-    ``-(dt/30 s) · [(β/20°)² + (p/40°/s)² + (r/40°/s)² + (φ/20°)² + 0.1 ((δ_t/20°)² + (δ_a/20°)²)]``
-    per step, on the true state; −1 more at departure. A full episode's return is the time
-    average of the bracket: ≈ −0.02 for a good recovery, −1 for sitting at 20° of sideslip.
+    ``-(dt/30 s) · [(β/25°)² + (p/120°/s)² + (r/60°/s)² + (φ/60°)² + 0.1 ((δ_t/20°)² + (δ_a/20°)²)]``
+    per step, on the true state (each state term is 1 at its departure limit); −4.2 more at
+    departure (the bracket's largest value inside the limits). A full episode's return is the
+    time average of the bracket: −0.004 to −0.05 for an LQR recovery from 10°–20°, −4.2 at the
+    limits throughout.
 
     ## Starting State
 
@@ -548,10 +568,8 @@ class HighAlphaLatDirEnv(gym.Env):
         self.render_mode = render_mode
         self.core = core = BatchedLatDir(duration_s=math.inf, **options)
         self.metadata = {**self.metadata, "render_fps": 1.0 / core.dt}
-        self.dyn, self.actuators, self.dt = core.dyn, core.actuators, core.dt
-        self.alpha_deg, self.state_names, self.obs_names = core.alpha_deg, core.state_names, core.obs_names
-        self.input_names = core.input_names
-        self.action_to_command_rad, self.command_to_action = core.action_to_command_rad, core.command_to_action
+        for name in _SHARED:  # the env's public view of its core (see BatchedLatDir)
+            setattr(self, name, getattr(core, name))
         self.action_space = gym.spaces.Box(-1.0, 1.0, (core.act_dim,), dtype=np.float32)
         self.observation_space = gym.spaces.Box(-core.obs_high, core.obs_high, dtype=np.float64)
         self._act_shape = (core.act_dim,)

@@ -46,13 +46,13 @@ def test_make_registers_with_a_30_s_time_limit_and_physical_spaces():
     assert env.spec.max_episode_steps == MAX_EPISODE_STEPS == round(EPISODE_S / 0.02)
     u = env.unwrapped
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
-    assert u.obs_names == ("beta", "p", "r", "phi", "delta_t", "delta_a")
+    assert u.observation_names == ("beta", "p", "r", "phi", "delta_t", "delta_a")
     assert env.observation_space.shape == (6,)
     # bounds: twice the departure limits, and the actuator limit of 20°
     np.testing.assert_allclose(env.observation_space.high,
                                np.radians([50, 240, 120, 120, 20, 20]), rtol=1e-12)
     full = make(observe="full").unwrapped
-    assert full.obs_names == ("beta", "p", "r", "phi", "Cl_d", "Cn_d", "delta_t", "delta_a")
+    assert full.observation_names == ("beta", "p", "r", "phi", "Cl_d", "Cn_d", "delta_t", "delta_a")
 
 
 @pytest.mark.parametrize("kw", [dict(model="unsteady"), dict(model="derivative"), dict(model="nonlinear"),
@@ -271,11 +271,13 @@ def test_reward_is_the_documented_normalised_cost():
         obs, r, *_, info = env.step(np.array(a, np.float32))
         b, p, rr, phi = np.degrees(info["state"][:4])
         dtv, dav = info["actuators_deg"]
-        c = ((b / 20) ** 2 + (p / 40) ** 2 + (rr / 40) ** 2 + (phi / 20) ** 2
+        c = ((b / 25) ** 2 + (p / 120) ** 2 + (rr / 60) ** 2 + (phi / 60) ** 2
              + 0.1 * ((dtv / 20) ** 2 + (dav / 20) ** 2))
         assert r == pytest.approx(-dt / 30.0 * c, rel=1e-12)
-    # held at 20° of sideslip for a whole episode, the return would be -1
-    assert -dt / 30.0 * MAX_EPISODE_STEPS == pytest.approx(-1.0)
+    # the departure penalty is c at the limits (1 per state, 0.1 per input at full deflection):
+    # a whole episode there would cost as much
+    assert REWARD["departure_penalty"] == pytest.approx(4 * 1.0 + 2 * 0.1)
+    assert dt / 30.0 * MAX_EPISODE_STEPS == pytest.approx(1.0)
 
 
 # ---------------------------------------------------------------------------- batched path
@@ -331,7 +333,7 @@ def test_batched_truncates_after_duration_and_accepts_fitted_models_with_fewer_l
     aero = OneLag(make_aero().aircraft)
     assert isinstance(aero.linear(40).lags[0], Lag)
     b = BatchedLatDir(aero=aero, observe="full", duration_s=0.1)
-    assert b.state_names == ("beta", "p", "r", "phi", "Cl_d") and b.obs_names[-3:] == ("Cl_d", "delta_t", "delta_a")
+    assert b.state_names == ("beta", "p", "r", "phi", "Cl_d") and b.observation_names[-3:] == ("Cl_d", "delta_t", "delta_a")
     obs = b.reset(np.zeros((2, 5)))
     assert obs.shape == (2, 7)
     truncs = [b.step(np.zeros((2, 2)))[3].tolist() for _ in range(5)]
