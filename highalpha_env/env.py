@@ -76,8 +76,9 @@ REWARD["departure_penalty"] = 4.0 + 2.0 * REWARD["control"]
 #: Commanded inputs per ``inputs`` option; the action has one entry per commanded input.
 INPUTS = {"tv,aileron": ("delta_t", "delta_a"), "aileron": ("delta_a",)}
 OBSERVE = ("measured", "full")
-#: Observation bound of a lag state (a moment coefficient): 6× the C_l,d the vortex flow
-#: reaches at the departure sideslip at α0 = 40° (0.36/rad · 25° ≈ 0.16).
+#: Observation bound of a lag state (a moment coefficient): 4× the largest C_l,d the vortex
+#: flow can reach before departure (its static value at |β| = 25°, α0 = 40°: 0.16 linear,
+#: 0.24 with the nonlinear model's cubic term; the lag only approaches it).
 LAG_BOUND = 1.0
 
 #: BatchedLatDir attributes the env exposes as its own (``env.unwrapped.<name>``).
