@@ -21,7 +21,8 @@ at α0 = 40° (eq. 8, row 1, with every term at its bound), i.e. 2.7° per 0.02 
 constructor checks this bound, with 50 % margin for the motion of p and r within the step,
 for the chosen dt. The rate limits are what makes that bound finite; they mean a snap roll
 or a yaw departure (the reference LQR recovery from β0 = 20° peaks at 36°/s and 33°/s).
-60° of bank is where the small-angle gravity term (g/V) cos α0 φ of eq. (8) is 17 % off.
+At 60° of bank the linearised gravity term (g/V) cos α0 φ of eq. (8) overstates the true
+sin φ by 21 %: beyond it the model, not only the aircraft, has left its envelope.
 
 Recovery (:data:`RECOVERY`): |β| ≤ 1°, |p| ≤ 2°/s and |r| ≤ 2°/s, on the true state (not the
 noisy measurement), held at every control sample for at least 2 s (more than half the Dutch
@@ -59,7 +60,7 @@ from .aero import AeroModel
 from .dynamics import RIGID_STATES, LateralDynamics
 
 DEFAULT_DT = 0.02  #: control period, s
-DT_MAX = 0.1  #: largest control period, s (5× below the Dutch roll period's 1/50)
+DT_MAX = 0.1  #: largest control period, s (1/26 of the Dutch roll period at α0 = 40°, 2.6 s)
 EPISODE_S = 30.0  #: nominal episode length, s (the region maps' horizon)
 MAX_EPISODE_STEPS = round(EPISODE_S / DEFAULT_DT)  #: 1500, the registered time limit
 
@@ -325,7 +326,7 @@ class BatchedLatDir:
         Parameters
         ----------
         command_rad : (..., 2) array
-            Commanded (δ_t, δ_a), rad. With ``inputs="aileron"`` the δ_t entry is ignored.
+            Commanded (δ_t, δ_a), rad. With ``inputs="aileron"`` the δ_t entry must be 0.
         saturate : bool
             ``True`` limits commands beyond ±20° to ±20° (the command saturation of a
             saturated control law, identical to what the actuator would do); ``False`` raises.
@@ -337,6 +338,10 @@ class BatchedLatDir:
         u = np.asarray(command_rad, dtype=float)
         if u.shape[-1:] != (2,):
             raise ValueError(f"command must have shape (..., 2) {INPUT_NAMES}, got {u.shape}")
+        unused = [i for i in range(2) if i not in self.input_indices]
+        if np.any(u[..., unused] != 0):
+            raise ValueError(f"this env commands {self.input_names} only; the {INPUT_NAMES[unused[0]]} "
+                             f"command must be 0, got {np.degrees(u[..., unused]).ravel().tolist()} deg")
         a = u[..., list(self.input_indices)] / self.command_scale_rad
         if saturate:
             return np.clip(a, -1.0, 1.0)
@@ -469,7 +474,7 @@ class BatchedLatDir:
         if any_done0:
             reward[done0] = 0.0
             entry[done0] = self._entry[done0]
-        self._any_done = any_dep = bool(dep.any())
+        self._any_done = any_dep = any_done0 or bool(dep.any())
         if any_dep:
             reward -= REWARD["departure_penalty"] * (dep & ~done0)
             dep |= done0

@@ -41,8 +41,8 @@ import rerun.blueprint as rrb
 from .actuators import INPUT_NAMES
 
 APPLICATION_ID = "highalpha"
-_RIGID_SIGNALS = {"beta": ("beta_deg", True), "p": ("p_dps", True), "r": ("r_dps", True),
-                  "phi": ("phi_deg", True)}  # state name -> (entity, in degrees)
+#: Rigid-body state -> its entity; these are logged in degrees (and deg/s), lag states as they are.
+_RIGID_SIGNALS = {"beta": "beta_deg", "p": "p_dps", "r": "r_dps", "phi": "phi_deg"}
 _PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
                      [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]],
                     dtype=np.uint8)
@@ -50,7 +50,7 @@ _PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40
 
 def signal_entity(state_name: str) -> str:
     """Entity (without episode) of a state's time series, e.g. ``"beta" -> "/beta_deg"``."""
-    return "/" + _RIGID_SIGNALS.get(state_name, (state_name, False))[0]
+    return "/" + _RIGID_SIGNALS.get(state_name, state_name)
 
 
 def delta_wing_mesh(span_m: float, area_m2: float) -> tuple[np.ndarray, np.ndarray]:
@@ -173,15 +173,22 @@ class RolloutWriter:
         t = np.arange(T + 1) * self.dt
         send, rec = self._send, self.rec
         for j, name in enumerate(self.state_names):
-            deg = name in _RIGID_SIGNALS
-            send(f"{signal_entity(name)}/{tag}", t, np.degrees(x[:, j]) if deg else x[:, j],
+            send(f"{signal_entity(name)}/{tag}", t, np.degrees(x[:, j]) if name in _RIGID_SIGNALS else x[:, j],
                  f"ep {episode}", color)
         for j, name in enumerate(INPUT_NAMES):
             send(f"/{name}_deg/command/{tag}", t[:-1], cmd[:, j], f"ep {episode} command", color, width=1.0)
             send(f"/{name}_deg/applied/{tag}", t, act[:, j], f"ep {episode} applied", color)
         send(f"/reward/{tag}", t[1:], rew, f"ep {episode}", color)
+        self._send_attitude(f"/aircraft/{tag}", t, x, color)
+        outcome = "" if is_success is None else (
+            f", recovered at {recovery_time_s:.2f} s" if is_success else ", not recovered")
+        rec.send_columns("/episodes", indexes=[rr.TimeColumn("t", duration=[t[-1]])],
+                         columns=rr.TextLog.columns(text=[f"ep {episode}: {T} steps, return {rew.sum():.4f}"
+                                                          f"{outcome}"]))
 
-        path = f"/aircraft/{tag}"
+    def _send_attitude(self, path, t, x, color):
+        """The 3D wing of one episode (module docstring), side by side with the earlier ones."""
+        rec = self.rec
         i = {s: self.state_names.index(s) for s in ("beta", "phi", "r")}
         rec.log(path, rr.Transform3D(translation=[0.0, 1.5 * self.span_m * self._slots, 0.0]), static=True)
         self._slots += 1
@@ -197,12 +204,6 @@ class RolloutWriter:
         rec.send_columns(f"{path}/body/airspeed", indexes=[rr.TimeColumn("t", duration=t)],
                          columns=rr.Arrows3D.columns(vectors=v))
         rec.log(f"{path}/body/airspeed", rr.Arrows3D.from_fields(colors=color), static=True)
-
-        outcome = "" if is_success is None else (
-            f", recovered at {recovery_time_s:.2f} s" if is_success else ", not recovered")
-        rec.send_columns("/episodes", indexes=[rr.TimeColumn("t", duration=[t[-1]])],
-                         columns=rr.TextLog.columns(text=[f"ep {episode}: {T} steps, return {rew.sum():.4f}"
-                                                          f"{outcome}"]))
 
     def _send(self, entity, t, values, name, color, width=2.0):
         self.rec.log(entity, rr.SeriesLines(names=name, colors=color, widths=width), static=True)

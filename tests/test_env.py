@@ -132,7 +132,9 @@ def test_aileron_only_has_one_action_and_keeps_the_thrust_vector_neutral():
     for _ in range(30):
         obs, *_, info = env.step(np.array([1.0], np.float32))
     assert info["actuators_deg"][0] == 0.0 and info["actuators_deg"][1] == pytest.approx(20.0)
-    np.testing.assert_allclose(u.command_to_action([0.3, 10 * DEG]), [0.5], rtol=1e-12)
+    np.testing.assert_allclose(u.command_to_action([0.0, 10 * DEG]), [0.5], rtol=1e-12)
+    with pytest.raises(ValueError, match="delta_t command must be 0"):
+        u.command_to_action([0.1, 10 * DEG])
 
 
 def test_action_command_mapping_round_trips_and_saturates_only_on_request():

@@ -162,3 +162,16 @@ def test_recorder_rejects_bad_arguments(tmp_path):
         RerunRecorder(gym.make("HighAlphaLatDir-v0"), tmp_path / "a.rrd", every=0)
     with pytest.raises(TypeError, match="HighAlphaLatDir"):
         RerunRecorder(gym.make("CartPole-v1"), tmp_path / "b.rrd")
+
+
+def test_an_episode_reset_before_any_step_is_its_start_state_and_close_is_idempotent(tmp_path):
+    path = tmp_path / "c.rrd"
+    env = RerunRecorder(gym.make("HighAlphaLatDir-v0"), path)
+    _, info = env.reset(options={"x0": {"beta": 7 * DEG}})
+    env.reset(seed=1)
+    env.step(np.zeros(2, np.float32))
+    env.close()
+    env.close()
+    temporal, _, _ = read(path)
+    assert scalars(temporal["/beta_deg/ep00000"]).tolist() == pytest.approx([7.0])
+    assert len(temporal["/beta_deg/ep00001"]["t"]) == 2
