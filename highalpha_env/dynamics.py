@@ -55,6 +55,24 @@ class StateSpace:
         return tuple(UNITS[s] for s in self.output_names)
 
 
+def foh_discretize(A: np.ndarray, B: np.ndarray, dt: float):
+    """Exact discretisation of ẋ = A x + B u for an input ramping from u₀ to u₁ over dt.
+
+    x₁ = Φ x₀ + Γ₀ u₀ + Γ₁ u₁ with, from E = expm([[A dt, B dt, 0], [0, 0, I], [0, 0, 0]])
+    acting on (x, u₀, u₁ − u₀): Φ = E₁₁, Γ₁ = E₁₃, Γ₀ = E₁₂ − E₁₃. With u₀ = u₁ this is the
+    zero-order hold Φ x₀ + (Γ₀ + Γ₁) u₀.
+    """
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"dt = {dt} s must be finite and > 0")
+    n, m = B.shape
+    M = np.zeros((n + 2 * m, n + 2 * m))
+    M[:n, :n] = A * dt
+    M[:n, n:n + m] = B * dt
+    M[n:n + m, n + m:] = np.eye(m)
+    E = expm(M)
+    return E[:n, :n], E[:n, n:n + m] - E[:n, n + m:], E[:n, n + m:]
+
+
 class NonFiniteError(ValueError):
     """A state or input holds NaN or inf."""
 
@@ -190,24 +208,14 @@ class LateralDynamics:
         """Exact discretisation of the linear model for an input ramp over one period.
 
         With u(t) going linearly from u₀ to u₁ over [0, dt] (what the rate-limited actuator
-        applies), x₁ = Φ x₀ + Γ₀ u₀ + Γ₁ u₁ exactly. From the matrix exponential of
-        [[A dt, B dt, 0], [0, 0, I], [0, 0, 0]] acting on (x, u₀, u₁ − u₀):
-        Φ = E₁₁, Γ₁ = E₁₃, Γ₀ = E₁₂ − E₁₃. A constant input (u₀ = u₁) gives the zero-order
-        hold: Φ x₀ + (Γ₀ + Γ₁) u₀.
+        applies), x₁ = Φ x₀ + Γ₀ u₀ + Γ₁ u₁ exactly (:func:`foh_discretize`); a constant
+        input (u₀ = u₁) gives the zero-order hold Φ x₀ + (Γ₀ + Γ₁) u₀.
 
         Returns
         -------
         Phi, Gamma0, Gamma1 : arrays (n, n), (n, 2), (n, 2)
         """
-        if not (dt > 0 and math.isfinite(dt)):
-            raise ValueError(f"dt = {dt} s must be finite and > 0")
-        n, m = self.n, 2
-        M = np.zeros((n + 2 * m, n + 2 * m))
-        M[:n, :n] = self.A * dt
-        M[:n, n:n + m] = self.B * dt
-        M[n:n + m, n + m:] = np.eye(m)
-        E = expm(M)
-        return E[:n, :n], E[:n, n:n + m] - E[:n, n + m:], E[:n, n + m:]
+        return foh_discretize(self.A, self.B, dt)
 
     def stepper(self, dt: float) -> "Stepper":
         """A batched one-period integrator: exact (FOH/ZOH) for linear models, RK4 for nonlinear."""

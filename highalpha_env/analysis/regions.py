@@ -1,0 +1,185 @@
+"""Controllability and attraction regions in 2-D slices of the state space (paper Fig. 10–11).
+
+A slice is a pair of states, e.g. ``("beta", "p")``, with every other state zero and the
+actuators at zero; it is sampled on a ``grid × grid`` lattice over ``bounds`` (degrees and
+deg/s at this edge). Fractions are of the lattice points.
+
+* :func:`controllable_mask` — the open-loop null-controllable region
+  (:mod:`.controllability`): closed form for amplitude limits, linear programs along rays
+  for amplitude and rate limits. It is an upper bound for every controller.
+* :func:`attraction_mask` — the closed loop of any policy with the SB3 ``predict``
+  interface (plant, actuators, estimator, policy) from every lattice point at once, one
+  batched integration (``BatchedLatDir``), judged by the env's recovery criterion.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from matplotlib.path import Path as MplPath
+
+from ..dynamics import LateralDynamics
+from .controllability import RateLimitedRegion, inside_amplitude_region, support_region
+
+#: default slice bounds (deg, deg/s): the departure limit in β, rates of a violent departure
+DEFAULT_BOUNDS = {"beta": (-25.0, 25.0), "p": (-60.0, 60.0), "r": (-30.0, 30.0), "phi": (-60.0, 60.0)}
+UNIT = {"beta": "deg", "p": "dps", "r": "dps", "phi": "deg"}
+INPUTS = {"tv,aileron": (0, 1), "aileron": (1,), "tv": (0,)}
+
+
+@dataclass(frozen=True)
+class Slice:
+    """A 2-D lattice in the plane of two rigid-body states (other states zero)."""
+
+    names: tuple
+    bounds: tuple  # ((lo, hi), (lo, hi)) in deg or deg/s
+    grid: int
+
+    @classmethod
+    def make(cls, names, bounds=None, grid: int = 41, state_names=("beta", "p", "r", "phi")) -> "Slice":
+        names = tuple(names.split(",")) if isinstance(names, str) else tuple(names)
+        allowed = [s for s in state_names if s in DEFAULT_BOUNDS]
+        if len(names) != 2 or names[0] == names[1] or any(n not in allowed for n in names):
+            raise ValueError(f"slice {','.join(names)!r} must name two different states of {allowed}")
+        if not isinstance(grid, (int, np.integer)) or grid < 3:
+            raise ValueError(f"grid = {grid!r} must be an integer >= 3")
+        bounds = tuple(tuple(map(float, b)) for b in (bounds or [DEFAULT_BOUNDS[n] for n in names]))
+        for n, (lo, hi) in zip(names, bounds):
+            if not lo < hi:
+                raise ValueError(f"slice bounds for {n}: need lo < hi, got [{lo}, {hi}]")
+        return cls(names, bounds, int(grid))
+
+    def axes_deg(self):
+        return [np.linspace(lo, hi, self.grid) for lo, hi in self.bounds]
+
+    def points(self, state_names) -> np.ndarray:
+        """Lattice points as full states (grid², n) in SI/rad, x fastest."""
+        a, b = self.axes_deg()
+        A, B_ = np.meshgrid(a, b, indexing="xy")
+        X = np.zeros((A.size, len(state_names)))
+        X[:, state_names.index(self.names[0])] = np.radians(A.ravel())
+        X[:, state_names.index(self.names[1])] = np.radians(B_.ravel())
+        return X
+
+    def bounds_json(self) -> dict:
+        return {f"{n}_{UNIT[n]}": list(b) for n, b in zip(self.names, self.bounds)}
+
+
+def _limits(dyn: LateralDynamics, inputs: str, rate_limits: bool):
+    if inputs not in INPUTS:
+        raise ValueError(f"inputs {inputs!r}: allowed {', '.join(INPUTS)}")
+    idx = list(INPUTS[inputs])
+    ac = dyn.aircraft
+    u_max = np.radians(np.full(len(idx), ac.deflection_max_deg))
+    rate = np.radians(np.full(len(idx), ac.deflection_rate_max_dps)) if rate_limits else np.full(len(idx), np.inf)
+    return dyn.B[:, idx], u_max, rate
+
+
+def controllable_mask(dyn: LateralDynamics, sl: Slice, inputs: str = "tv,aileron",
+                      rate_limits: bool = True, rays: int = 180) -> np.ndarray:
+    """Which lattice points of the slice lie in the open-loop null-controllable region.
+
+    Parameters
+    ----------
+    dyn : LateralDynamics
+        Linear model (a nonlinear model's linearisation at β = 0 is used).
+    sl : Slice
+    inputs : {"tv,aileron", "aileron", "tv"}
+    rate_limits : bool
+        With the 50°/s rate limits (LP along ``rays`` rays of the slice) or amplitude only
+        (closed form).
+
+    Returns
+    -------
+    (grid², ) bool array, lattice order of :meth:`Slice.points`.
+    """
+    B, u_max, rate = _limits(dyn, inputs, rate_limits)
+    X = sl.points(dyn.state_names)
+    if not rate_limits:
+        sub, C, h = support_region(dyn.A, B, u_max)
+        return inside_amplitude_region(X, sub, C, h)
+    region = RateLimitedRegion(dyn.A, B, u_max, rate)
+    poly = slice_boundary(region, dyn, sl, rays)
+    if poly is None:
+        return np.ones(len(X), dtype=bool)
+    i, j = (dyn.state_names.index(n) for n in sl.names)
+    return MplPath(poly).contains_points(np.degrees(X[:, [i, j]]))
+
+
+def slice_boundary(region: RateLimitedRegion, dyn: LateralDynamics, sl: Slice, rays: int = 180):
+    """Boundary polygon (rays, 2) of the region in the slice, in the slice's deg units.
+
+    The region is convex, so its radial function along evenly spread rays (in the slice's
+    box-normalised coordinates) traces it; returns None when the system is stable.
+    """
+    if region.sub.dim == 0:
+        return None
+    i, j = (dyn.state_names.index(n) for n in sl.names)
+    half = np.array([max(abs(lo), abs(hi)) for lo, hi in sl.bounds])
+    pts = []
+    for th in np.linspace(0, 2 * np.pi, rays, endpoint=False):
+        d_deg = np.array([math.cos(th), math.sin(th)]) * half
+        d = np.zeros(dyn.n)
+        d[i], d[j] = np.radians(d_deg)
+        s = region.radius(d, cap=1e3)
+        pts.append(d_deg * s)
+    return np.array(pts)
+
+
+def attraction_mask(policy, core, sl: Slice, duration_s: float = 30.0) -> np.ndarray:
+    """Which lattice points the closed loop of ``policy`` brings home (env recovery criterion).
+
+    Parameters
+    ----------
+    policy : object with ``predict(obs, state=None, episode_start=None, deterministic=True)``
+        An SB3 model or one of :mod:`agents.linear`'s policies, called once per control period
+        on the whole batch of observations.
+    core : highalpha_env.env.BatchedLatDir
+        The batched env (plant, actuators, recovery criterion), noise-free for region maps.
+    sl : Slice
+    duration_s : float
+        Flight time, s (the paper's attraction regions are by direct integration; 30 s is
+        12 Dutch-roll periods and 7 time constants of the slowest lag at α0 = 40°).
+
+    Returns
+    -------
+    (grid², ) bool array
+        ``is_success`` of :data:`highalpha_env.env.RECOVERY` at the end of the flight.
+    """
+    X0 = sl.points(core.state_names)
+    N = len(X0)
+    obs = core.reset(X0)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    start = np.ones(N, dtype=bool)
+    state = None
+    info = {"is_success": np.zeros(N, dtype=bool)}
+    for _ in range(round(duration_s / core.dt)):
+        act, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+        start[:] = False
+        obs, _, _, _, info = core.step(np.asarray(act, dtype=float).reshape(N, core.act_dim))
+    return info["is_success"].copy()
+
+
+def outside_count(attracted: np.ndarray, controllable: np.ndarray, grid: int) -> int:
+    """Attracted points outside the controllable region dilated by one lattice cell."""
+    c = controllable.reshape(grid, grid)
+    dil = c.copy()
+    dil[1:, :] |= c[:-1, :]
+    dil[:-1, :] |= c[1:, :]
+    dil[:, 1:] |= c[:, :-1]
+    dil[:, :-1] |= c[:, 1:]
+    return int(np.sum(attracted & ~dil.ravel()))
+
+
+class ZeroPolicy:
+    """The open loop: commands zero deflection (``--controller none``)."""
+
+    def __init__(self, act_dim: int):
+        self.act_dim = act_dim
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        obs = np.atleast_2d(obs)
+        return np.zeros((len(obs), self.act_dim), dtype=np.float32), None
