@@ -28,9 +28,14 @@ Derived quantities (used by the fit; SI and the paper's non-dimensional forms):
 - non-dimensional time t̂ = 2tV/b (eq. 3), for varying V the integral
   t̂(t) = ∫₀ᵗ 2V(s)/b ds by the trapezoidal rule.
 
-Runs are grouped by their mean angle of attack (forced-oscillation tests hold α0
-constant; the exact kinematics move α a little around it): sorted run means are split
-where two neighbours differ by more than ``alpha_tol_deg``.
+Runs are grouped by their angle of attack at zero sideslip, α(β = 0): the mean of α over
+the samples with |β| ≤ 10 % of the run's largest |β| (all samples if β does not vary). For a
+test that holds α constant this is the mean angle of attack of DESIGN.md; for a rotation
+about a body axis it is the rig's α0 exactly (α = atan(tan α0 cos φ) in roll,
+atan(tan α0 / cos ψ) in yaw, both α0 at β = 0), whereas the mean drifts by up to several
+degrees at large amplitude — below α0 in roll, above it in yaw — and would split or merge
+groups. Sorted run values are split where two neighbours differ by more than
+``alpha_tol_deg``.
 """
 
 from __future__ import annotations
@@ -75,7 +80,7 @@ class Run:
     first_line : int
         File line number (1-based) of its first row.
     alpha_mean_deg : float
-        Mean angle of attack, deg (the grouping key).
+        Angle of attack at zero sideslip, deg (the grouping key; module docstring).
     """
 
     name: str
@@ -362,9 +367,17 @@ def _split_runs(src, run_ids, lines, columns) -> list:
             raise MeasurementError(
                 f"{src} line {lines[j]}, run {name!r}, column 't': t = {t[j]:g} s is not greater than "
                 f"the previous {t[j - 1]:g} s (time must increase strictly within a run)")
-        runs.append(Run(name, len(runs), s, int(lines[start]), float(np.mean(alpha[s]))))
+        runs.append(Run(name, len(runs), s, int(lines[start]), _alpha_at_zero_beta(alpha[s], columns["beta"][s])))
         start = i
     return runs
+
+
+def _alpha_at_zero_beta(alpha, beta) -> float:
+    """Mean α over the samples with |β| ≤ 10 % of the largest |β| (module docstring)."""
+    bmax = float(np.max(np.abs(beta)))
+    if bmax == 0:
+        return float(np.mean(alpha))
+    return float(np.mean(alpha[np.abs(beta) <= 0.1 * bmax]))
 
 
 def _check_values(src, runs, lines, columns):
@@ -435,6 +448,24 @@ def _check_degrees(src, runs, columns):
             raise MeasurementError(
                 f"{where}, columns 'p', 'r': values look like rad/s (dβ/dt is {k:.1f} × (p sin α − r cos α), "
                 f"≈ 57.3, with beta in deg); the format requires deg/s")
+
+
+def noise_floor(meas: "Measurements", coef: str) -> float:
+    """White-noise level of a measured coefficient from second differences, model-free.
+
+    For white noise of standard deviation σ, Δ²C = C_{k+1} − 2C_k + C_{k−1} has variance 6σ²;
+    a smooth signal sampled many times per period contributes (ωΔt)⁴ of its variance, which is
+    negligible at tens of samples per period. Pooled over runs.
+    """
+    num, n = 0.0, 0
+    for run in meas.runs:
+        c = meas.columns[coef][run.rows]
+        if c.size < 3:
+            continue
+        d2 = c[2:] - 2 * c[1:-1] + c[:-2]
+        num += float(d2 @ d2)
+        n += d2.size
+    return math.sqrt(num / (6 * n)) if n else math.nan
 
 
 def write_csv(path, runs: list, span_m: float, comments=()) -> Path:

@@ -45,6 +45,8 @@ class Effect:
     ----------
     name : str
         The interface name (DESIGN.md effects table).
+    short : str
+        Physical meaning in a few words, for tables.
     meaning : str
         Physical meaning in words, for reports.
     formula : str
@@ -59,6 +61,7 @@ class Effect:
     """
 
     name = "effect"
+    short = ""
     meaning = ""
     formula = ""
     requires = ()
@@ -83,6 +86,7 @@ class Effect:
 
 class Static(Effect):
     name = "static"
+    short = "static sideslip derivative"
     meaning = "static sideslip derivative (dihedral effect for Cl, weathercock stability for Cn)"
     formula = "C0 + C_beta·β"
 
@@ -92,6 +96,7 @@ class Static(Effect):
 
 class Rotary(Effect):
     name = "rotary"
+    short = "rotary damping and cross derivatives"
     meaning = "rotary damping and cross derivatives (roll damping, yaw damping, p/r cross terms)"
     formula = "C_p·p̂ + C_r·r̂"
 
@@ -101,6 +106,7 @@ class Rotary(Effect):
 
 class Control(Effect):
     name = "control"
+    short = "aileron effectiveness"
     meaning = "aileron control effectiveness"
     formula = "C_da·δa"
     needs_column = "delta_a"
@@ -111,6 +117,7 @@ class Control(Effect):
 
 class LagEffect(Effect):
     name = "lag"
+    short = "time lag of the vortical/separated flow"
     meaning = ("time lag of the vortical/separated flow: the vortex part of the loads follows "
                "sideslip with a delay τ (vortex breakdown moving along the wing, eq. 3, 11)")
     formula = "τ dC_d/dt̂ + C_d = C_beta_d·β, C_d(0) estimated per run"
@@ -121,6 +128,7 @@ class LagEffect(Effect):
 
 class StaticNonlinear(Effect):
     name = "static_nonlinear"
+    short = "nonlinear static dependence on sideslip"
     meaning = ("nonlinear static dependence on sideslip: the vortex contribution steepens at "
                "large |β| (asymmetric vortex breakdown, Fig. 3)")
     formula = "C_beta3·β³ (into the lag input when C has a lag)"
@@ -134,6 +142,7 @@ class StaticNonlinear(Effect):
 
 class Hysteresis(Effect):
     name = "hysteresis"
+    short = "bistable vortex flow, hysteresis (eq. 6)"
     meaning = ("bistable vortex flow near critical states: the lag's relaxation is nonlinear "
                "(eq. 6), giving amplitude-dependent time scales and static hysteresis loops")
     formula = "dC_d/dt̂ = k0 + ΔC/τ + k2·ΔC² + k3·ΔC³"
@@ -146,6 +155,7 @@ class Hysteresis(Effect):
 
 class LagSideslip(Effect):
     name = "lag_sideslip"
+    short = "vortex time scale changes with |β| (Fig. 7)"
     meaning = ("flow-structure change at large sideslip: the vortex time scale changes beyond "
                "|β| = ψ1 and settles at τ2 beyond ψ2 (Fig. 7)")
     formula = "τ(|β|) = τ for |β| ≤ ψ1, linear to tau2 at ψ2, tau2 beyond"

@@ -60,6 +60,7 @@ from .data import Measurements
 from .effects import EFFECT_ORDER, ModelSpec, get_effect
 
 TAU_GRID_POINTS = 32
+MAX_NFEV = 30  # output-error iterations of the nonlinear lag fits (each one batched simulation)
 _SMALL = 1e-12
 
 
@@ -292,10 +293,7 @@ class _Problem:
         self.lag_names = [n for e in self.effects for n, _ in e.lag_inputs(sig, self.lagged)]
         self.W = [c for e in self.effects for _, c in e.lag_inputs(sig, self.lagged)]
         self.nl_names = [n for e in self.effects for n in e.nonlinear_parameters()]
-        if self.X.shape[1]:
-            self.Q, self.R = np.linalg.qr(self.X)
-        else:
-            self.Q, self.R = np.zeros((sig.n, 0)), np.zeros((0, 0))
+        self.Q, self.Wq = _orthonormal(self.X)
         self.y_perp = self.y - self.Q @ (self.Q.T @ self.y)
         n_par = self.X.shape[1] + (1 + len(self.W) + sig.n_runs if self.lagged else 0) + len(self.nl_names)
         if sig.n <= n_par:
@@ -304,7 +302,12 @@ class _Problem:
                 f"for {n_par} parameters of {', '.join(e.name for e in self.effects)}; need more samples than parameters")
 
     def perp(self, M):
+        """M minus its projection onto the instantaneous regressors."""
         return M - self.Q @ (self.Q.T @ M)
+
+    def inst_solve(self, r):
+        """Least-squares instantaneous parameters for the target r (X θ = Q Qᵀ r)."""
+        return self.Wq @ (self.Q.T @ r)
 
     # ------------------------------------------------------------ linear lag, fixed τ
     def lag_columns(self, tau):
@@ -368,14 +371,14 @@ class _Problem:
                         sig.n, n_par, rss, neff, res, model, self.notes + notes, profile)
 
     def fit_linear(self):
-        th, *_ = np.linalg.lstsq(self.X, self.y, rcond=None) if self.X.shape[1] else (np.zeros(0),)
+        th = self.inst_solve(self.y)
         return self._finish(th, None, None, 0.0, {}, self.X, [])
 
     def fit_lag(self):
         tau, prof, at_bound, (lo, hi) = self.profile_tau()
         rss, th_l, L = self.solve_tau(tau)
         Cd = L @ th_l
-        th_i = np.linalg.solve(self.R, self.Q.T @ (self.y - Cd)) if self.X.shape[1] else np.zeros(0)
+        th_i = self.inst_solve(self.y - Cd)
         eps = 1e-4
         dL = (self.lag_columns(tau * (1 + eps)) - self.lag_columns(tau * (1 - eps))) / (2 * eps * tau)
         J = np.column_stack([self.X, (dL @ th_l)[:, None], L])
@@ -391,6 +394,24 @@ class _Problem:
         if not self.nonlinear:
             return self.fit_lag()
         return _NonlinearLag(self).fit(start)
+
+
+def _orthonormal(X):
+    """Q with orthonormal columns spanning X and W with Q = X W, from the scaled Gram matrix.
+
+    Tall-matrix factorisations (QR, SVD) run multi-threaded in LAPACK and are slow on a
+    loaded machine; the n × n Gram matrix of a few regressors is cheap and, with column
+    scaling, well enough conditioned (directions with eigenvalue < 1e-12 of the largest are
+    dropped: not identified).
+    """
+    if X.shape[1] == 0:
+        return np.zeros((X.shape[0], 0)), np.zeros((0, 0))
+    s = np.sqrt(np.einsum("ij,ij->j", X, X))
+    s[s == 0] = 1.0
+    w, V = np.linalg.eigh((X / s).T @ (X / s))
+    keep = w > w.max() * 1e-12
+    W = (V[:, keep] / np.sqrt(w[keep])) / s[:, None]
+    return X @ W, W
 
 
 def _lsq(A, y):
@@ -434,9 +455,9 @@ def _standard_errors(J, sigma2, inflation):
     Js = J / s
     w, V = np.linalg.eigh(Js.T @ Js)
     tol = max(w.max(), 0.0) * 1e-12
-    with np.errstate(divide="ignore"):
-        inv = np.where(w > tol, 1.0 / np.where(w > tol, w, 1.0), np.inf)
-    contrib = np.where(V ** 2 > 1e-20, (V ** 2) * inv[None, :], 0.0)
+    inv = np.where(w > tol, 1.0 / np.where(w > tol, w, 1.0), np.inf)
+    with np.errstate(invalid="ignore"):
+        contrib = np.where(V ** 2 > 1e-8, (V ** 2) * inv[None, :], 0.0)
     var = np.sum(contrib, axis=1) * sigma2 * inflation / s ** 2
     var = np.where(np.isfinite(var), var, np.nan)
     return np.sqrt(var)
@@ -513,50 +534,68 @@ class _NonlinearLag:
                 c = a[:, :, k] * c + G[:, :, k]
                 C[:, :, k + 1] = c
             return C
+        # eq. (6) with λ frozen at the Euler-predicted midpoint; the exact step of the module
+        # docstring rewritten as c₁ = u₁ + a (c₀ − u₀) + φ₁ (u₀ − u₁ + k0 h) to save operations
         k0, k2, k3 = d["k0"], d["k2"], d["k3"]
         lam_k = 1.0 / self.tau_of(d, self.B)
         Umid = 0.5 * (U[:, :, 1:] + U[:, :, :-1])
-        with np.errstate(over="ignore", invalid="ignore"):
+        Hh = np.broadcast_to(0.5 * H, lam_mid.shape)
+        nH = np.broadcast_to(-H, lam_mid.shape)
+        dU = U[:, :, :-1] - U[:, :, 1:] + k0[:, :, None] * H
+        # iterate over time with views of (S, R) slices
+        Uk = np.moveaxis(U, 2, 0)
+        Um, Lk, Lm = np.moveaxis(Umid, 2, 0), np.moveaxis(lam_k, 2, 0), np.moveaxis(lam_mid, 2, 0)
+        HH, NH, DU = np.moveaxis(Hh, 2, 0), np.moveaxis(nH, 2, 0), np.moveaxis(dU, 2, 0)
+        exp, expm1 = np.exp, np.expm1
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             for k in range(self.L - 1):
-                h = self.H[:, k][None]
-                dc = U[:, :, k] - c
-                rate = k0 + (lam_k[:, :, k] + k2 * dc + k3 * dc * dc) * dc
-                dcm = Umid[:, :, k] - (c + 0.5 * h * rate)
-                lam = lam_mid[:, :, k] + k2 * dcm + k3 * dcm * dcm
-                a, b0, b1, hp = foh_coefficients(h, lam)
-                c = a * c + b0 * U[:, :, k] + b1 * U[:, :, k + 1] + k0 * hp
+                dc = Uk[k] - c
+                rate = k0 + (Lk[k] + (k2 + k3 * dc) * dc) * dc
+                dcm = Um[k] - c - HH[k] * rate
+                z = (Lm[k] + (k2 + k3 * dcm) * dcm) * NH[k]
+                c = Uk[k + 1] - exp(z) * dc + (expm1(z) / z) * DU[k]
                 C[:, :, k + 1] = c
+        # padded steps (h = 0) give 0/0 after a run's end; those samples are masked out
         return C
 
     def flat(self, C):
         """(S, R, L) → (S, N) in the group's sample order."""
         return C[:, self.mask]
 
-    def residual(self, x):
-        key = x.tobytes()
-        if key not in self._cache:
-            Cd = self.flat(self.simulate(x[None]))[0]
-            r = self.p.perp(self.p.y - Cd)
-            r = np.where(np.isfinite(r), r, 1e3)
-            self._cache = {key: r}
-        return self._cache[key]
+    def _evaluate(self, x):
+        """Residual and unprojected ∂C_d/∂θ at x from one batched simulation (cached).
 
-    def dCd(self, x, steps):
-        """Unprojected ∂C_d/∂θ (N, P) by batched forward differences."""
+        The batch holds x, x + δ_j e_j for each shared parameter and x + δ on all initial
+        values at once (each initial value acts on its own run only): forward differences.
+        """
+        key = x.tobytes()
+        if self._cache.get("key") == key:
+            return self._cache["r"], self._cache["D"]
         ns = self.n_shared
+        steps = self.steps(x)
         T = np.repeat(x[None], ns + 2, axis=0)
         for j in range(ns):
             T[1 + j, j] += steps[j]
         T[ns + 1, ns:] += steps[ns:]
         F = self.flat(self.simulate(T))
-        D = np.zeros((F.shape[1], x.size))
         base = F[0]
+        D = np.zeros((F.shape[1], x.size))
         for j in range(ns):
             D[:, j] = (F[1 + j] - base) / steps[j]
         dinit = F[ns + 1] - base
         for r, s in enumerate(self.p.sig.slices):
             D[s, ns + r] = dinit[s] / steps[ns + r]
-        return np.where(np.isfinite(D), D, 0.0)
+        D = np.where(np.isfinite(D), D, 0.0)
+        r = self.p.perp(self.p.y - base)
+        r = np.where(np.isfinite(r), r, 1e3)
+        self._cache = {"key": key, "r": r, "D": D, "Cd": base}
+        return r, D
+
+    def residual(self, x):
+        return self._evaluate(x)[0]
+
+    def dCd(self, x, steps=None):
+        return self._evaluate(x)[1]
 
     def steps(self, x):
         typ = np.concatenate([[1.0], np.full(self.m, 0.01), [1e-3, 1.0, 10.0] if self.hyst else [],
@@ -587,17 +626,20 @@ class _NonlinearLag:
         ub += [np.inf] * self.R
         x0 = np.array(x0, float)
         lb, ub = np.array(lb), np.array(ub)
-        x0 = np.minimum(np.maximum(x0, lb + 1e-9 * (np.abs(lb) + 1)), ub - 1e-9 * (np.abs(ub) + 1))
+        fin_l, fin_u = np.isfinite(lb), np.isfinite(ub)
+        x0 = np.where(fin_l, np.maximum(x0, np.where(fin_l, lb, 0) + 1e-9), x0)
+        x0 = np.where(fin_u, np.minimum(x0, np.where(fin_u, ub, 0) - 1e-9), x0)
 
         def jac(x):
-            return -p.perp(self.dCd(x, self.steps(x)))
+            return -p.perp(self.dCd(x))
 
-        sol = least_squares(self.residual, x0, jac=jac, bounds=(lb, ub), method="trf", x_scale="jac",
-                            max_nfev=60, ftol=1e-10, xtol=1e-10)
+        sol = least_squares(self.residual, x0, jac=jac, bounds=(lb, ub), method="trf", x_scale="jac", tr_solver="lsmr",
+                            max_nfev=MAX_NFEV, ftol=1e-8, xtol=1e-8)
         x = sol.x
-        Cd = self.flat(self.simulate(x[None]))[0]
-        th_i = np.linalg.solve(p.R, p.Q.T @ (p.y - Cd)) if p.X.shape[1] else np.zeros(0)
-        D = self.dCd(x, self.steps(x))
+        self._evaluate(x)
+        Cd = self._cache["Cd"]
+        th_i = p.inst_solve(p.y - Cd)
+        D = self.dCd(x)
         d = self.unpack(x[None])
         # Jacobian columns in the reported parameters: ∂/∂τ = ∂/∂logτ / τ etc.
         Jn = D.copy()
@@ -688,7 +730,7 @@ class FitResult:
             names = _all_param_names([get_effect(e) for e in self.spec.names(c)], True)
             rows = []
             for f in self.fits[c]:
-                row = {"alpha": round(f.alpha_deg, 3)}
+                row = {"alpha": round(f.alpha_deg, 2)}
                 for n in names:
                     row[n] = _num(f.params.get(n, math.nan))
                 row["se"] = {n: _num(f.se.get(n, math.nan)) for n in names}
@@ -733,7 +775,7 @@ def _harmonic_fit(t, x, omega, nh=3):
     for j in range(1, nh + 1):
         cols += [np.cos(j * omega * t), np.sin(j * omega * t)]
     B = np.column_stack(cols)
-    th, *_ = np.linalg.lstsq(B, x, rcond=None)
+    th = _lsq(B, x)
     res = x - B @ th
     dof = max(t.size - B.shape[1], 1)
     cov = (res @ res / dof) * np.linalg.pinv(B.T @ B)
@@ -759,7 +801,7 @@ def _frequency(t, q):
 
     def neg(om):
         B = np.column_stack([one, np.cos(om * t), np.sin(om * t)])
-        th = np.linalg.lstsq(B, q, rcond=None)[0]
+        th = _lsq(B, q)
         r = q - B @ th
         return float(r @ r)
 
