@@ -31,7 +31,7 @@ Why this criterion:
   fixed-level test; the χ² quantile at α_fw/m keeps the family-wise false-discovery rate of
   a step ≤ 1 % when N_eff is small.
 
-Calibration against false discoveries: :func:`calibrate` runs the whole diagnosis on
+Calibration against false discoveries: :func:`highalpha_env.sysid.calibrate.calibrate` runs the whole diagnosis on
 synthetic data that contain nothing missing (``hidden="none"``) and counts significant
 candidates; under the null each per-group LR of a one-parameter candidate should be
 ≈ χ²₁ (mean 1). The numbers are in the README (section "Model vs measurements") and
@@ -520,44 +520,3 @@ def explain(meas: Measurements, start="static,rotary", max_steps: int = 12, fitt
         reason += ("; but " + ", ".join(far) + ": something no single candidate captures is still missing "
                    "(see diagnose's evidence and whiteness)")
     return Explanation(meas, steps, fourier, reason, final_c)
-
-
-# ---------------------------------------------------------------------- calibration
-def calibrate(n_datasets: int = 20, seed: int = 0, **synth_kwargs) -> dict:
-    """False discoveries of the criterion on data with nothing missing.
-
-    Generates ``n_datasets`` synthetic files with ``hidden="none"`` (truth = static + rotary
-    exactly, white noise) and runs :func:`explain` from ``static,rotary`` on each.
-
-    Returns
-    -------
-    dict
-        ``datasets``, ``false_discoveries`` (datasets where explain added anything),
-        ``rate``, ``tests`` (per-group candidate tests), ``lr_q1`` (the per-group LR of the
-        one-parameter candidates, ≈ χ²₁ under the null), ``lr_q1_mean``,
-        ``max_margin`` (largest LR − threshold seen; < 0 means no test came close).
-    """
-    import tempfile
-    from pathlib import Path
-
-    from .data import load_csv
-    from .synth import synthesize
-
-    kw = dict(alphas=(30.0, 35.0), ks=(0.03, 0.06), amplitudes_deg=(5.0, 15.0), samples=300)
-    kw.update(synth_kwargs)
-    fd, lr1, margins, n_tests = 0, [], [], 0
-    with tempfile.TemporaryDirectory() as d:
-        for i in range(n_datasets):
-            p = Path(d) / f"null{i}.csv"
-            synthesize(p, hidden="none", seed=seed + i, **kw)
-            ex = explain(load_csv(p), "static,rotary")
-            fd += len(ex.steps) > 1
-            for k in ex.steps[0].candidates:
-                for t in k.tests:
-                    n_tests += 1
-                    margins.append(t.lr - t.threshold)
-                    if t.q == 1:
-                        lr1.append(t.lr)
-    return {"datasets": n_datasets, "false_discoveries": fd, "rate": fd / n_datasets, "tests": n_tests,
-            "lr_q1": lr1, "lr_q1_mean": float(np.mean(lr1)) if lr1 else math.nan,
-            "max_margin": float(max(margins)) if margins else math.nan}

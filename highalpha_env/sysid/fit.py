@@ -28,7 +28,9 @@ frozen rate λ (1/τ for eq. 3) is exact::
 
     c₁ = a c₀ + (φ₁ − a) u₀ + (1 − φ₁) u₁ + k0 h φ₁,  a = e^{−λh},  φ₁ = (e^{z} − 1)/z, z = −λh
 
-(integrate dc/dt̂ = λ(u − c) + k0 with u(s) = u₀ + (u₁ − u₀)s/h). For eq. (6) λ depends on
+(integrate dc/dt̂ = λ(u − c) + k0 with u(s) = u₀ + (u₁ − u₀)s/h). Taking the input linear
+between samples attenuates a sinusoid sampled n times per period by (2π/n)²/12 (1.5e-4 at
+150 samples per period), which C_β,d absorbs: far below identification accuracy. For eq. (6) λ depends on
 ΔC; it is frozen at the step's midpoint value from an Euler predictor (second order), and
 for τ(|β|) at the midpoint sideslip.
 

@@ -260,7 +260,7 @@ def simulate_run(truth: dict, axis: str, alpha0_deg: float, k: float, amp_deg: f
 def synthesize(path=None, *, hidden="Cl:lag", alphas=(25.0, 30.0, 35.0, 40.0), ks=(0.025, 0.05, 0.075),
                amplitudes_deg=(10.0,), axes=("roll", "yaw"), coefficients=("Cl", "Cn"),
                noise=None, samples=700, periods=3.0, V=30.0, span_m=0.9, seed=0,
-               aircraft: Aircraft | None = None, hysteresis: dict | None = None):
+               aircraft: Aircraft | None = None, hysteresis: dict | None = None, warmup_periods: float = 1.0):
     """Simulate forced roll and yaw oscillations and optionally write them as CSV.
 
     Parameters
@@ -286,6 +286,9 @@ def synthesize(path=None, *, hidden="Cl:lag", alphas=(25.0, 30.0, 35.0, 40.0), k
         Tunnel speed, m/s, and model span, m.
     seed : int
         Seed of the noise generator.
+    warmup_periods : float
+        Periods simulated from rest before the recording starts (1: the lag state starts
+        neither at zero nor periodic; many: a periodic steady state, as for Fourier analysis).
 
     Returns
     -------
@@ -325,7 +328,8 @@ def synthesize(path=None, *, hidden="Cl:lag", alphas=(25.0, 30.0, 35.0, 40.0), k
                     name = f"a{a0:g}_{axis}_k{k:g}_A{amp:g}"
                     runs.append(simulate_run(tr, axis, float(a0), float(k), float(amp), V=V, span_m=span_m,
                                              samples=int(samples), periods=periods,
-                                             coefficients=coefficients, rng=rng, noise=noise, name=name))
+                                             coefficients=coefficients, rng=rng, noise=noise, name=name,
+                                             warmup_periods=warmup_periods))
                     meta.append({"run": name, "alpha0": float(a0), "axis": axis, "k": float(k),
                                  "amplitude_deg": float(amp)})
     truth["runs"] = meta

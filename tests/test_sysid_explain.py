@@ -1,0 +1,140 @@
+"""Hidden-effect tests: data whose truth holds an effect the start model lacks, with noise.
+
+Each case writes a CSV with :func:`synthesize` and hands only the file to ``explain``; the
+truth parameters are used here to judge the answer, never by the fitter. What explain must
+conclude: the right effect on the right coefficient first (and in the right α groups), no
+wrong effect, an rms near the noise level, τ within the stated tolerance, and nothing added
+when nothing is missing.
+
+Stated tolerances: rms ≤ 1.05 × the noise standard deviation; τ within 4 of its standard
+errors of the truth everywhere (the standard errors are checked for calibration in
+test_sysid_fit.py), and within 5 % wherever the data determine it to better than 2.5 %
+(se/τ < 0.025: a lag whose vortex part C_β,d β is many times the noise). Where the lag is
+weak (delta65's C_n at 25°, 30°, 40°: C_β,d β ≈ the noise), τ is uncertain by 15–20 % and no
+estimator could do 5 %.
+"""
+
+import ast
+import math
+import warnings
+from pathlib import Path
+
+import pytest
+
+from highalpha_env.sysid.data import load_csv
+from highalpha_env.sysid.diagnose import explain
+from highalpha_env.sysid.synth import synthesize
+
+warnings.simplefilter("ignore", RuntimeWarning)
+NOISE = {"Cl": 0.001, "Cn": 0.0002}
+RMS_TOL = 1.05
+TAU_REL, TAU_SE, WELL_DETERMINED = 0.05, 4.0, 0.025
+
+
+def run_case(tmp_path_factory, name, **kw):
+    path = tmp_path_factory.mktemp(name) / f"{name}.csv"
+    _, truth = synthesize(path, noise=NOISE, **kw)
+    return explain(load_csv(path), "static,rotary"), truth
+
+
+def added(ex):
+    return [(s.added.effect, s.added.coefficient, tuple(round(t.alpha) for t in s.added.tests if t.significant))
+            for s in ex.steps[1:]]
+
+
+def check_noise_level(ex):
+    for c, s in NOISE.items():
+        assert ex.final.rms(c) <= RMS_TOL * s, (c, ex.final.rms(c))
+
+
+def check_tau(ex, truth, coef, alphas, n_well):
+    well = 0
+    for f in ex.final.fits[coef]:
+        a = round(f.alpha_deg)
+        if a in alphas:
+            tau, se, want = f.params["tau"], f.se["tau"], truth[float(a)][coef].tau
+            assert abs(tau - want) <= TAU_SE * se, (coef, a, tau, se, want)
+            if se < WELL_DETERMINED * tau:
+                well += 1
+                assert abs(tau - want) <= TAU_REL * want, (coef, a, tau, want)
+        else:
+            assert "lag" not in f.effects
+    assert well == n_well  # how many groups the 5 % statement covers
+
+
+@pytest.fixture(scope="module")
+def lag_above_30(tmp_path_factory):
+    return run_case(tmp_path_factory, "lagcl", hidden="Cl:lag>=30", seed=11)
+
+
+@pytest.fixture(scope="module")
+def cubic(tmp_path_factory):
+    return run_case(tmp_path_factory, "cubic", hidden="Cl:static_nonlinear", alphas=(30.0, 35.0),
+                    amplitudes_deg=(5.0, 20.0), seed=12)
+
+
+@pytest.fixture(scope="module")
+def nothing(tmp_path_factory):
+    return run_case(tmp_path_factory, "none", hidden="none", seed=13)
+
+
+@pytest.fixture(scope="module")
+def lag_cn(tmp_path_factory):
+    return run_case(tmp_path_factory, "lagcn", hidden="Cn:lag", seed=14)
+
+
+def test_lag_in_cl_above_30_is_found_where_it_is(lag_above_30):
+    ex, truth = lag_above_30
+    assert added(ex) == [("lag", "Cl", (30, 35, 40))]
+    assert ex.steps[0].fit.rms("Cl") > 3 * NOISE["Cl"]  # the conventional derivative model fails
+    check_noise_level(ex)
+    check_tau(ex, truth, "Cl", {30, 35, 40}, n_well=3)
+    assert ex.final.spec.to_json() == {"Cl": ["static", "rotary", "lag"], "Cn": ["static", "rotary"]}
+
+
+def test_static_nonlinearity_without_lag(cubic):
+    ex, truth = cubic
+    assert added(ex) == [("static_nonlinear", "Cl", (30, 35))]
+    check_noise_level(ex)
+    for f in ex.final.fits["Cl"]:
+        tr = truth[float(round(f.alpha_deg))]["Cl"]
+        assert f.params["C_beta3"] == pytest.approx(tr.C_beta_d * tr.cubic, rel=0.05)
+        assert "lag" not in f.effects
+
+
+def test_nothing_missing_adds_nothing(nothing):
+    ex, _ = nothing
+    assert added(ex) == []
+    assert len(ex.steps) == 1 and ex.stop_reason == "no candidate is significant"
+    check_noise_level(ex)
+    assert all(not k.significant for k in ex.steps[0].candidates)
+
+
+def test_lag_in_cn_only(lag_cn):
+    ex, truth = lag_cn
+    assert added(ex) == [("lag", "Cn", (25, 30, 35, 40))]
+    assert ex.steps[0].fit.rms("Cn") > 1.3 * NOISE["Cn"]
+    check_noise_level(ex)
+    check_tau(ex, truth, "Cn", {25, 30, 35, 40}, n_well=1)
+    assert ex.final.spec.names("Cl") == ["static", "rotary"]
+
+
+def test_large_sideslip_time_scale_after_the_lag(tmp_path_factory):
+    """Two missing effects, found in their order: the lag, then τ(|β|) of Fig. 7."""
+    ex, truth = run_case(tmp_path_factory, "side", hidden="Cl:lag_sideslip", alphas=(35.0,),
+                         amplitudes_deg=(8.0, 30.0), samples=500, seed=15)
+    assert added(ex) == [("lag", "Cl", (35,)), ("lag_sideslip", "Cl", (35,))]
+    check_noise_level(ex)
+    f = ex.final.fits["Cl"][0]
+    tr = truth[35.0]["Cl"]
+    assert f.params["tau2"] == pytest.approx(tr.tau * tr.tau_ratio, rel=0.05)
+
+
+def test_fitting_code_never_imports_the_truth_model():
+    """fit, diagnose, effects, data and model do not import synth (only calibrate does)."""
+    root = Path(__file__).resolve().parents[1] / "highalpha_env" / "sysid"
+    for name in ("data", "effects", "fit", "diagnose", "model", "report"):
+        tree = ast.parse((root / f"{name}.py").read_text())
+        mods = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+        mods |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        assert not any("synth" in m for m in mods), (name, mods)
