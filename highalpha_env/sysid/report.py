@@ -65,8 +65,8 @@ def _runs_figure(plt, meas, fitres, coef, title, path, max_runs=24):
     fig.suptitle(title, fontsize=9)
     fig.supxlabel("t [s]", fontsize=8)
     fig.supylabel(coef, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.06, top=0.93, hspace=0.45, wspace=0.22)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
@@ -98,8 +98,8 @@ def _residual_vs_beta(plt, ex, path):
     axes[0, 0].legend(fontsize=6, markerscale=5)
     fig.supxlabel("β [deg]", fontsize=8)
     fig.supylabel("residual C_exp − C_mod", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.subplots_adjust(left=0.07, right=0.99, bottom=0.06, top=0.96, hspace=0.45, wspace=0.25)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
@@ -137,8 +137,8 @@ def _derivatives_vs_k(plt, ex, path):
             ax.tick_params(labelsize=6)
     axes[0, 0].legend(fontsize=6)
     fig.supxlabel("reduced frequency k", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.subplots_adjust(left=0.07, right=0.99, bottom=0.04, top=0.98, hspace=0.5, wspace=0.3)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
     return True
 
