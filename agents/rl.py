@@ -1,0 +1,641 @@
+"""SAC and PPO stabilisers for ``HighAlphaLatDir-v0`` (Stable-Baselines3), as SB3-style policies.
+
+Everything the RL agents need lives here; ``train.py`` is a thin command line over :func:`train`.
+
+* :data:`HYPERPARAMS` — the one documented place for every setting of each algorithm,
+  including the environment-side choices (observation memory, training start distribution,
+  training reward).
+* :class:`ObsProcessor` — fixed observation scaling and a per-row frame history, batched.
+  The *same* code runs inside the training wrapper (N = 1) and inside the policy.
+* :class:`TrainEnv` — the gymnasium wrapper the agents are trained on.
+* :class:`RLPolicy` / :func:`load_policy` — a trained model behind the SB3 interface
+  ``predict(obs, state=None, episode_start=None, deterministic=True)`` on the env's *raw*
+  physical observations (rad, rad/s), single ``(obs_dim,)`` or batched ``(N, obs_dim)``: the
+  scaling and the frame history are applied inside, the history of a row is refilled when its
+  ``episode_start`` is true (or when the batch size changes, or after :meth:`RLPolicy.reset`).
+  So the same object flies in the single env, in SB3's ``evaluate_policy`` and on the
+  batched grid of :func:`highalpha_env.analysis.regions.attraction_mask`, like the LQR.
+* :func:`fly` — a batched closed-loop flight of any policy from given initial states (success,
+  recovery time, control effort), used by the evaluation callback and by ``eval.py`` for
+  every controller alike.
+* :data:`EVAL_SET_VERSION`, :func:`eval_initial_states` — the fixed, versioned set of initial
+  conditions of the evaluation callback and of the shipped policies' JSON.
+
+Observation design (pilot runs, numbers in the README section "Controllers compared"): the
+env's ``observe="measured"`` hides the lag states C_l,d, C_n,d. Without memory a policy sees
+(β, p, r, φ, δ) only; with a short history it can infer the aerodynamic moment (and hence
+the lag states) from the change of p and r between samples. The observation is therefore
+scaled by fixed physical scales (the departure limits, 20° for the deflections: no running
+statistics to drift or to ship) and stacked over ``n_stack`` samples ``stride`` control
+periods apart; see ``HYPERPARAMS[...]["n_stack"]``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from highalpha_env.env import (DEPARTURE, EPISODE_S, RECOVERY, REWARD, START, BatchedLatDir,
+                               in_recovery_box, sample_initial_states)
+
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+ALGOS = ("sac", "ppo")
+
+#: Version of :func:`eval_initial_states`. Bump it when the set changes: figures in the JSON of
+#: a shipped policy are only comparable between equal versions.
+EVAL_SET_VERSION = 1
+#: The fixed evaluation set: ``random`` starts from the env's START distribution with ``seed``,
+#: plus the ``grid`` × ``grid`` lattice of the (β, p) slice over ``bounds`` (deg, deg/s; r, φ,
+#: lag states 0), the region the attraction maps measure, at a coarse resolution.
+EVAL_SET = {"random": 100, "seed": 20261213, "grid": 11, "bounds": ((-25.0, 25.0), (-60.0, 60.0))}
+
+#: Training start distribution: with probability ``p_wide`` a start uniform in the ``wide`` box
+#: (|β| ≤ 24°, |p| ≤ 60°/s: the (β, p) slice the attraction maps cover, r and φ a little off
+#: zero), otherwise the env's START distribution (|β0| 5–20°, small rates).
+TRAIN_START = {"p_wide": 0.5, "wide": {"beta_deg": 24.0, "p_dps": 60.0, "r_dps": 10.0, "phi_deg": 10.0}}
+
+_COMMON = {
+    # --- observation (env side) ---------------------------------------------------------
+    "n_stack": 4,        # samples in the frame history (1: no memory); pilot in the README
+    "stride": 1,         # control periods between stacked samples
+    # --- training task (env side) -------------------------------------------------------
+    "episode_s": 15.0,   # training episode length, s (eval flights are 30 s); truncation is bootstrapped
+    "reward_scale": 0.1,  # r_train = reward_scale · (−c + bonus·[in box]) per step, c the env's cost bracket
+    "success_bonus": 1.0,  # per step inside the RECOVERY box, in units of c (a state at its limit = 1)
+    # departure: −reward_scale · c_max / (1 − γ), the discounted cost of sitting at the limits for ever
+    "net_arch": [64, 64],
+}
+
+#: Hyperparameters, one dict per algorithm. Keys of ``_COMMON`` configure the environment
+#: side (observation history, training task); ``n_envs`` the number of SB3 vectorised envs
+#: (``DummyVecEnv``); every other key goes to the SB3 constructor unchanged.
+HYPERPARAMS = {
+    "sac": {
+        **_COMMON,
+        "n_envs": 1,
+        "learning_rate": 1e-3,
+        "buffer_size": 300_000,
+        "learning_starts": 5_000,
+        "batch_size": 256,
+        "gamma": 0.99,
+        "tau": 0.01,
+        "train_freq": 8,        # env steps between updates ...
+        "gradient_steps": 4,    # ... and gradient steps per update: 0.5 per env step, ~4x faster than 1:1
+        "ent_coef": "auto",
+    },
+    "ppo": {
+        **_COMMON,
+        "n_envs": 8,
+        "learning_rate": 3e-4,
+        "n_steps": 512,         # per env: 4096 transitions per update
+        "batch_size": 256,
+        "n_epochs": 10,
+        "gamma": 0.99,
+        "gae_lambda": 0.95,
+        "clip_range": 0.2,
+        "ent_coef": 0.0,
+        "log_std_init": -1.0,   # initial action std 0.37 (of the ±20° range)
+    },
+}
+_ENV_KEYS = ("n_stack", "stride", "episode_s", "reward_scale", "success_bonus", "n_envs")
+_POLICY_KEYS = ("net_arch", "log_std_init")
+
+#: Observation scale per observation name (SI/rad): the departure limits, the deflection limit,
+#: 0.25 for a lag state (its static value near the departure limit is 0.16–0.24).
+_OBS_SCALE = {"beta": math.radians(DEPARTURE["beta_deg"]), "p": math.radians(DEPARTURE["p_dps"]),
+              "r": math.radians(DEPARTURE["r_dps"]), "phi": math.radians(DEPARTURE["phi_deg"]),
+              "delta_t": math.radians(20.0), "delta_a": math.radians(20.0)}
+_LAG_SCALE = 0.25
+_C_MAX = REWARD["departure_penalty"]  # the cost bracket's largest value inside the limits
+
+
+def obs_scale(observation_names) -> np.ndarray:
+    """Fixed scales of the observation entries (rad, rad/s; 1 at a state's departure limit)."""
+    return np.array([_OBS_SCALE.get(n, _LAG_SCALE) for n in observation_names])
+
+
+# ============================================================================ observation
+class ObsProcessor:
+    """Scaled observations with a per-row history of ``n_stack`` samples, ``stride`` apart.
+
+    Parameters
+    ----------
+    observation_names : sequence of str
+        The env's observation entries (``env.unwrapped.observation_names``).
+    n_stack : int
+        Number of samples in the feature vector (≥ 1), newest first.
+    stride : int
+        Control periods between the stacked samples (≥ 1).
+
+    Notes
+    -----
+    Features are ``(obs_t, obs_{t−stride}, …)`` divided by :func:`obs_scale`, shape
+    ``(N, n_stack · obs_dim)``. At an episode start the history is filled with that first
+    observation (as if the aircraft had been there for a while: the lag states start at 0).
+    """
+
+    def __init__(self, observation_names, n_stack: int = 1, stride: int = 1):
+        if not (isinstance(n_stack, (int, np.integer)) and n_stack >= 1):
+            raise ValueError(f"n_stack = {n_stack!r} must be an integer >= 1")
+        if not (isinstance(stride, (int, np.integer)) and stride >= 1):
+            raise ValueError(f"stride = {stride!r} must be an integer >= 1")
+        self.observation_names = tuple(observation_names)
+        self.n_stack, self.stride = int(n_stack), int(stride)
+        self.scale = obs_scale(self.observation_names)
+        self.obs_dim = len(self.observation_names)
+        self.length = (self.n_stack - 1) * self.stride + 1  # samples kept
+        self._pick = np.arange(self.length - 1, -1, -self.stride)  # newest first
+        self.hist = None  # (N, length, obs_dim), oldest first
+
+    @property
+    def feature_dim(self) -> int:
+        return self.n_stack * self.obs_dim
+
+    def reset(self, obs: np.ndarray) -> np.ndarray:
+        """Start every row from ``obs`` (N, obs_dim); returns the features (N, feature_dim)."""
+        z = self._scaled(obs)
+        self.hist = np.repeat(z[:, None, :], self.length, axis=1)
+        return self.features()
+
+    def push(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
+        """Append ``obs`` (N, obs_dim); rows with ``episode_start`` restart. Returns the features."""
+        z = self._scaled(obs)
+        if self.hist is None or self.hist.shape[0] != len(z):
+            return self.reset(obs)
+        if self.length > 1:
+            self.hist[:, :-1] = self.hist[:, 1:]
+        self.hist[:, -1] = z
+        if episode_start is not None:
+            es = np.asarray(episode_start, dtype=bool).reshape(-1)
+            if es.any():
+                self.hist[es] = z[es, None, :]
+        return self.features()
+
+    def features(self) -> np.ndarray:
+        return self.hist[:, self._pick].reshape(len(self.hist), -1).astype(np.float32)
+
+    def _scaled(self, obs):
+        z = np.asarray(obs, dtype=float)
+        if z.ndim != 2 or z.shape[1] != self.obs_dim:
+            raise ValueError(f"observations must have shape (N, {self.obs_dim}) {self.observation_names}, "
+                             f"got {z.shape}")
+        return z / self.scale
+
+    def config(self) -> dict:
+        return {"observation_names": list(self.observation_names), "n_stack": self.n_stack,
+                "stride": self.stride, "obs_scale": self.scale.tolist()}
+
+
+# ============================================================================ training env
+def sample_train_starts(rng: np.random.Generator, n_rows: int, state_names) -> np.ndarray:
+    """Start states for training (:data:`TRAIN_START`), (N, n) in SI/rad."""
+    x = sample_initial_states(rng, n_rows, state_names)
+    wide = rng.random(n_rows) < TRAIN_START["p_wide"]
+    if wide.any():
+        w = TRAIN_START["wide"]
+        half = np.radians([w["beta_deg"], w["p_dps"], w["r_dps"], w["phi_deg"]])
+        x[wide, :4] = rng.uniform(-half, half, (int(wide.sum()), 4))
+    return x
+
+
+class TrainEnv(gym.Wrapper):
+    """``HighAlphaLatDir-v0`` as the agents are trained on it (settings in :data:`HYPERPARAMS`).
+
+    * starts from :func:`sample_train_starts` (the env's START half the time, the (β, p)
+      slice box the other half);
+    * observations through an :class:`ObsProcessor` (scaled, ``n_stack`` samples);
+    * the training reward ``reward_scale · (−c + success_bonus · [in RECOVERY box])`` per step,
+      with c the env's cost bracket (recovered from the env reward: c = −(30 s/dt)·r), and at
+      departure ``−reward_scale · c_max / (1 − gamma)``: the discounted value of sitting at
+      the limits for ever, the discounted analogue of the env's own departure penalty.
+
+    Parameters
+    ----------
+    model : str
+        Aerodynamic model of the env.
+    alpha0 : float
+        Trim angle of attack, deg.
+    gamma : float
+        The agent's discount factor (sets the departure penalty).
+    n_stack, stride, episode_s, reward_scale, success_bonus
+        See :data:`HYPERPARAMS`.
+    """
+
+    def __init__(self, model="unsteady", alpha0=40.0, gamma=0.99, n_stack=4, stride=1, episode_s=15.0,
+                 reward_scale=0.1, success_bonus=1.0, observe="measured"):
+        import highalpha_env  # noqa: F401  (registers the env)
+        env = gym.make("HighAlphaLatDir-v0", model=model, alpha0=alpha0, observe=observe,
+                       max_episode_steps=round(episode_s / 0.02))
+        super().__init__(env)
+        u = env.unwrapped
+        self.proc = ObsProcessor(u.observation_names, n_stack, stride)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.proc.feature_dim,), dtype=np.float32)
+        self.k_cost = EPISODE_S / u.dt
+        self.reward_scale, self.success_bonus = float(reward_scale), float(success_bonus)
+        self.penalty = self.reward_scale * _C_MAX / (1.0 - gamma)
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            super().reset(seed=seed)  # seed the env's generator, then draw our own start
+        if options is None or "x0" not in options:
+            x0 = sample_train_starts(self.env.unwrapped.np_random, 1, self.env.unwrapped.state_names)[0]
+            options = {**(options or {}), "x0": x0}
+        obs, info = self.env.reset(options=options)
+        return self.proc.reset(obs[None])[0], info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if terminated:
+            r = -self.penalty
+        else:
+            c = -self.k_cost * reward
+            box = bool(in_recovery_box(info["state"][None])[0])
+            r = self.reward_scale * (-c + self.success_bonus * box)
+        return self.proc.push(obs[None])[0], r, terminated, truncated, info
+
+
+# ============================================================================ policy
+class RLPolicy:
+    """A trained SB3 model behind the SB3 ``predict`` interface on raw env observations.
+
+    Parameters
+    ----------
+    model : stable_baselines3 BaseAlgorithm
+    processor : ObsProcessor
+        Observation scaling and history (its config is saved in the JSON beside the zip).
+    name : str
+    meta : dict, optional
+        The JSON beside the zip (training command, evaluation figures).
+    """
+
+    def __init__(self, model, processor: ObsProcessor, name: str = "rl", meta: dict | None = None):
+        self.model, self.proc, self.name, self.meta = model, processor, name, meta or {}
+        self.act_dim = int(np.prod(model.action_space.shape))
+        if model.observation_space.shape != (processor.feature_dim,):
+            raise ValueError(f"the model expects observations of shape {model.observation_space.shape}, "
+                             f"the processor gives ({processor.feature_dim},) ({processor.n_stack} x "
+                             f"{processor.observation_names})")
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """Actions in [-1, 1] for raw observations (obs_dim,) or (N, obs_dim) (rad, rad/s).
+
+        Parameters
+        ----------
+        observation : array (obs_dim,) or (N, obs_dim)
+            The env's physical observation(s), in ``processor.observation_names`` order.
+        state : ignored
+            The history is kept inside (per row); ``None`` is returned as the state.
+        episode_start : (N,) bool array, optional
+            Rows whose history restarts from this observation. A first call, a change of
+            N, or :meth:`reset` restarts every row.
+        deterministic : bool
+
+        Returns
+        -------
+        action : float32 array (act_dim,) or (N, act_dim)
+        state : None
+        """
+        import torch
+        obs = np.asarray(observation, dtype=float)
+        single = obs.ndim == 1
+        feats = self.proc.push(np.atleast_2d(obs), episode_start)
+        # the policy network directly (SB3's predict adds ~0.3 ms of checks per call); PPO's
+        # Gaussian mean is clipped to the action box as SB3's predict does, SAC's is tanh-squashed
+        with torch.no_grad():
+            act = self.model.policy._predict(torch.as_tensor(feats), deterministic=deterministic).numpy()
+        act = np.clip(act.astype(np.float32).reshape(len(feats), self.act_dim), -1.0, 1.0)
+        return (act[0] if single else act), None
+
+    def reset(self):
+        """Forget every row's history (the next call restarts all rows)."""
+        self.proc.hist = None
+
+
+def _sb3_class(algo: str):
+    from stable_baselines3 import PPO, SAC
+    return {"sac": SAC, "ppo": PPO}[algo]
+
+
+def load_policy(path, meta_path=None, observation_names=None, name=None) -> RLPolicy:
+    """Load an SB3 zip as an :class:`RLPolicy`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.zip`` written by :func:`train` (or any SAC/PPO zip).
+    meta_path : str or Path, optional
+        Its JSON (default: the zip's path with ``.json``). Without a JSON the model must
+        take the env's raw observations: ``observation_names`` (default: the measured
+        observation of HighAlphaLatDir-v0) with no scaling and no history.
+    observation_names : sequence of str, optional
+        For a zip without JSON.
+    name : str, optional
+        Display name (default: the file stem).
+
+    Raises
+    ------
+    FileNotFoundError
+        No zip at ``path``.
+    ValueError
+        The zip is not a SAC or PPO model, or its observation size does not fit.
+    """
+    import torch
+    torch.set_num_threads(1)  # small nets: threads cost more than they give on the shared cores
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no SB3 model at {path}")
+    meta_path = Path(meta_path) if meta_path is not None else path.with_suffix(".json")
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    pol = meta.get("policy")
+    algos = [meta["algo"]] if "algo" in meta else list(ALGOS)
+    model, errors = None, []
+    for algo in algos:
+        try:
+            model = _sb3_class(algo).load(path, device="cpu")
+            break
+        except Exception as e:  # noqa: BLE001 - report every attempt
+            errors.append(f"{algo}: {type(e).__name__}: {e}")
+    if model is None:
+        raise ValueError(f"{path} is not a loadable SAC or PPO model ({'; '.join(errors)})")
+    if pol is not None:
+        proc = ObsProcessor(pol["observation_names"], pol["n_stack"], pol["stride"])
+        if not np.allclose(proc.scale, pol["obs_scale"]):
+            raise ValueError(f"{meta_path}: obs_scale {pol['obs_scale']} differs from this version's "
+                             f"{proc.scale.tolist()}")
+    else:
+        names = observation_names or ("beta", "p", "r", "phi", "delta_t", "delta_a")
+        proc = ObsProcessor(names, 1, 1)
+        proc.scale = np.ones(len(names))
+        if model.observation_space.shape != (len(names),):
+            raise ValueError(f"{path} has no JSON beside it and expects observations of shape "
+                             f"{model.observation_space.shape}, but the env observes ({len(names)},) {names}; "
+                             f"write {meta_path.name} with a 'policy' block (see agents/rl.py)")
+    return RLPolicy(model, proc, name or path.stem, meta)
+
+
+def pretrained_path(algo: str, model: str, alpha0: float = 40.0) -> Path:
+    """Path of the shipped policy for (algo, model, α0); raises if none is shipped."""
+    p = PRETRAINED_DIR / f"{algo}_{model}_a{alpha0:g}.zip"
+    if not p.is_file():
+        have = sorted(q.stem for q in PRETRAINED_DIR.glob("*.zip"))
+        raise FileNotFoundError(f"no shipped {algo} policy for the {model} model at alpha0 = {alpha0:g} deg "
+                                f"({p.name}); shipped: {', '.join(have) or 'none'}. Train one with "
+                                f"`python train.py --algo {algo} --model {model} --alpha0 {alpha0:g}` "
+                                "and pass its zip by path")
+    return p
+
+
+# ============================================================================ evaluation
+def eval_initial_states(state_names, version: int = EVAL_SET_VERSION) -> np.ndarray:
+    """The fixed evaluation set (:data:`EVAL_SET`), (N, n) in SI/rad: random starts, then the grid."""
+    if version != EVAL_SET_VERSION:
+        raise ValueError(f"evaluation set version {version} unknown; this code has {EVAL_SET_VERSION}")
+    from highalpha_env.analysis.regions import Slice
+    rnd = sample_initial_states(np.random.default_rng(EVAL_SET["seed"]), EVAL_SET["random"], state_names)
+    sl = Slice.make("beta,p", EVAL_SET["bounds"], EVAL_SET["grid"], state_names)
+    return np.vstack([rnd, sl.points(state_names)])
+
+
+def fly(policy, core: BatchedLatDir, x0: np.ndarray, duration_s: float = EPISODE_S) -> dict:
+    """Fly ``policy`` from every row of ``x0`` at once (noise-free unless ``core`` has noise).
+
+    Parameters
+    ----------
+    policy : object with SB3 ``predict``
+        Called once per control period on the whole batch, ``episode_start`` true at t = 0.
+    core : BatchedLatDir
+    x0 : (N, n) array
+        Initial states, SI/rad.
+    duration_s : float
+        Flight time, s.
+
+    Returns
+    -------
+    dict of (N,) arrays
+        ``success`` (RECOVERY criterion at the end), ``recovery_time_s`` (inf if not),
+        ``departed``, ``rms_deflection_deg`` (RMS of the applied δ_t, δ_a over the flight
+        until departure, deg) and ``travel_deg`` (total actuator travel Σ|Δδ| of both inputs, deg).
+    """
+    N = len(x0)
+    obs = core.reset(np.asarray(x0, dtype=float))
+    if hasattr(policy, "reset"):
+        policy.reset()
+    start = np.ones(N, dtype=bool)
+    sq = np.zeros(N)
+    travel = np.zeros(N)
+    live_steps = np.zeros(N)
+    d_prev = core.delta.copy()
+    done = core.done.copy()
+    info = {"is_success": np.zeros(N, bool), "recovery_time_s": np.full(N, np.inf)}
+    for _ in range(round(duration_s / core.dt)):
+        act, _ = policy.predict(obs, state=None, episode_start=start, deterministic=True)
+        start[:] = False
+        obs, _, term, _, info = core.step(np.asarray(act, dtype=float).reshape(N, core.act_dim))
+        live = ~done
+        d = core.delta
+        sq += live * np.sum(d * d, axis=1)
+        travel += live * np.sum(np.abs(d - d_prev), axis=1)
+        live_steps += live
+        d_prev, done = d.copy(), term.copy()
+    return {"success": info["is_success"].copy(), "recovery_time_s": info["recovery_time_s"].copy(),
+            "departed": done,
+            "rms_deflection_deg": np.degrees(np.sqrt(sq / np.maximum(2 * live_steps, 1))),
+            "travel_deg": np.degrees(travel)}
+
+
+def summarize(res: dict) -> dict:
+    """Success rate, mean recovery time (s, of the recovered rows) and effort figures of :func:`fly`."""
+    ok = res["success"]
+    return {"success_rate": float(ok.mean()),
+            "mean_recovery_s": float(res["recovery_time_s"][ok].mean()) if ok.any() else None,
+            "departure_rate": float(res["departed"].mean()),
+            "rms_deflection_deg": float(res["rms_deflection_deg"].mean()),
+            "travel_deg": float(res["travel_deg"].mean())}
+
+
+def evaluate_on_eval_set(policy, core: BatchedLatDir) -> dict:
+    """Figures on the fixed evaluation set: random starts, slice grid, and both together."""
+    x0 = eval_initial_states(core.state_names)
+    res = fly(policy, core, x0)
+    n = EVAL_SET["random"]
+    parts = {"all": slice(None), "random": slice(0, n), "grid": slice(n, None)}
+    return {k: summarize({q: v[s] for q, v in res.items()}) for k, s in parts.items()}
+
+
+def _make_callback(core, out: Path, eval_freq: int, proc_cfg: dict, algo: str, verbose: int):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class RecoveryEvalCallback(BaseCallback):
+        """Every ``eval_freq`` env steps: fly the deterministic policy on the fixed evaluation
+        set (:func:`evaluate_on_eval_set`, batched), log its figures, and save the model with
+        the best success rate (ties: shorter mean recovery) as ``best.zip``."""
+
+        def __init__(self):
+            super().__init__(verbose)
+            self.history, self.best, self._next = [], None, eval_freq
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self._next:
+                self._next += eval_freq
+                self.evaluate()
+            return True
+
+        def _on_training_end(self) -> None:
+            if not self.history or self.history[-1]["timesteps"] != self.num_timesteps:
+                self.evaluate()
+
+        def evaluate(self):
+            proc = ObsProcessor(proc_cfg["observation_names"], proc_cfg["n_stack"], proc_cfg["stride"])
+            figs = evaluate_on_eval_set(RLPolicy(self.model, proc), core)
+            a = figs["all"]
+            key = (a["success_rate"], -(a["mean_recovery_s"] or 1e9))
+            self.history.append({"timesteps": int(self.num_timesteps), **figs})
+            for part in ("all", "random", "grid"):
+                self.logger.record(f"eval/{part}_success_rate", figs[part]["success_rate"])
+            if a["mean_recovery_s"] is not None:
+                self.logger.record("eval/mean_recovery_s", a["mean_recovery_s"])
+            if self.best is None or key > self.best[0]:
+                self.best = (key, int(self.num_timesteps), figs)
+                self.model.save(out / "best.zip")
+            (out / "evaluations.json").write_text(json.dumps(self.history, indent=1))
+            if self.verbose:
+                print(f"[{algo} eval] t={self.num_timesteps}: success all {a['success_rate']:.3f} "
+                      f"random {figs['random']['success_rate']:.3f} grid {figs['grid']['success_rate']:.3f} "
+                      f"recovery {a['mean_recovery_s']}", flush=True)
+
+    return RecoveryEvalCallback()
+
+
+def library_versions() -> dict:
+    import gymnasium
+    import stable_baselines3
+    import torch
+    return {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
+            "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__}
+
+
+def hyperparams(algo: str, overrides: dict | None = None) -> dict:
+    """A copy of :data:`HYPERPARAMS` ``[algo]`` with ``overrides`` applied (unknown keys raise)."""
+    if algo not in HYPERPARAMS:
+        raise ValueError(f"unknown algo {algo!r}; allowed: {', '.join(ALGOS)}")
+    hp = copy.deepcopy(HYPERPARAMS[algo])
+    for k, v in (overrides or {}).items():
+        if k not in hp:
+            raise ValueError(f"unknown {algo} hyperparameter {k!r}; known: {', '.join(sorted(hp))}")
+        hp[k] = v
+    return hp
+
+
+def train(algo: str, model: str = "unsteady", alpha0: float = 40.0, steps: int = 100_000, seed: int = 0,
+          out="runs/rl", overrides: dict | None = None, eval_freq: int | None = None,
+          progress_bar: bool = True, observe: str = "measured", command: str | None = None,
+          verbose: int = 1) -> dict:
+    """Train a SAC or PPO stabiliser and write it with its JSON.
+
+    Parameters
+    ----------
+    algo : {"sac", "ppo"}
+    model : {"unsteady", "derivative", "nonlinear"}
+    alpha0 : float
+        Trim angle of attack, deg.
+    steps : int
+        Environment steps (> 0), summed over the vectorised envs.
+    seed : int
+    out : str or Path
+        Output directory: ``<algo>_<model>_a<alpha0>.zip`` (the best model of the evaluation
+        callback) and ``.json`` beside it, ``last.zip``/``last.json`` (the final weights),
+        ``evaluations.json`` (the callback's history), ``tb/`` when tensorboard is installed.
+    overrides : dict, optional
+        Changes to :data:`HYPERPARAMS` ``[algo]``.
+    eval_freq : int, optional
+        Env steps between evaluations (default: steps / 10, at least 1000).
+    progress_bar : bool
+        SB3's progress bar (tqdm + rich).
+    observe : {"measured", "full"}
+        ``"full"`` gives the agent the lag states (privileged; for the pilot only).
+    command : str, optional
+        The command line, recorded in the JSON.
+
+    Returns
+    -------
+    dict
+        The JSON written beside the model.
+    """
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+    import torch
+
+    from highalpha_env.aero import MODELS
+
+    hp = hyperparams(algo, overrides)
+    if model not in MODELS:
+        raise ValueError(f"unknown model {model!r}; allowed: {', '.join(MODELS)}")
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps <= 0:
+        raise ValueError(f"steps = {steps!r} must be an integer > 0")
+    torch.set_num_threads(1)  # 2 cores shared: one per training
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    env_kw = {k: hp.pop(k) for k in _ENV_KEYS}
+    n_envs = env_kw.pop("n_envs")
+    pol_kw = {k: hp.pop(k) for k in _POLICY_KEYS if k in hp}
+    gamma = hp["gamma"]
+    venv = make_vec_env(lambda: TrainEnv(model, alpha0, gamma=gamma, observe=observe, **env_kw),
+                        n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv)
+    proc_cfg = _first_proc(venv).config()
+    try:
+        import tensorboard  # noqa: F401
+        tb = str(out / "tb")
+    except ImportError:
+        tb = None
+    agent = _sb3_class(algo)("MlpPolicy", venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
+                             policy_kwargs=pol_kw, **hp)
+    core = BatchedLatDir(model=model, alpha0=alpha0, observe=observe)
+    eval_freq = eval_freq or max(1000, steps // 10)
+    cb = _make_callback(core, out, eval_freq, proc_cfg, algo, verbose)
+    t0 = time.perf_counter()
+    agent.learn(total_timesteps=int(steps), callback=cb, progress_bar=progress_bar)
+    wall = time.perf_counter() - t0
+    agent.save(out / "last.zip")
+    name = f"{algo}_{model}_a{alpha0:g}"
+    best_zip = out / f"{name}.zip"
+    (out / "best.zip").replace(best_zip)
+    proc = ObsProcessor(proc_cfg["observation_names"], proc_cfg["n_stack"], proc_cfg["stride"])
+    best = RLPolicy(_sb3_class(algo).load(best_zip, device="cpu"), proc, name)
+    meta = {
+        "algo": algo, "model": model, "alpha0": float(alpha0), "inputs": "tv,aileron", "observe": observe,
+        "seed": int(seed), "steps": int(steps), "command": command,
+        "wall_time_s": round(wall, 1), "steps_per_s": round(steps / wall, 1),
+        "machine": {"cpus": _cpus(), "platform": platform.platform(), "torch_threads": torch.get_num_threads()},
+        "versions": library_versions(),
+        "hyperparameters": {**hyperparams(algo, overrides)},
+        "train_start": TRAIN_START,
+        "policy": proc.config(),
+        "best_at_timesteps": cb.best[1],
+        "evaluation": {"eval_set_version": EVAL_SET_VERSION, "eval_set": EVAL_SET,
+                       **evaluate_on_eval_set(best, core)},
+    }
+    best_zip.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
+    last_meta = {**meta, "evaluation": {"eval_set_version": EVAL_SET_VERSION,
+                                        **evaluate_on_eval_set(RLPolicy(agent, proc), core)}}
+    (out / "last.json").write_text(json.dumps(last_meta, indent=2) + "\n")
+    return meta
+
+
+def _first_proc(venv) -> ObsProcessor:
+    env = venv.envs[0]
+    while not isinstance(env, TrainEnv):
+        env = env.env
+    return env.proc
+
+
+def _cpus():
+    import os
+    return os.cpu_count()

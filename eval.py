@@ -1,0 +1,344 @@
+"""Compare the stabilisers of HighAlphaLatDir on the same initial conditions (the project's main job).
+
+    python eval.py [--alpha 40] [--model unsteady] [--controllers lqr,place,sac,ppo[,PATH.zip]]
+                   [--grid 41] [--slice beta,p] [--test-n 200] [--test-seed 2026]
+                   [--json OUT.json] [--plot OUT.png] [--rerun OUT.rrd] [--hard beta=DEG,p=DPS]
+
+For one α0 and aerodynamic model, every controller (``lqr``: minimum-energy LQR + Kalman
+estimator, ``place``: the paper's pole placement + the same estimator, ``sac`` and ``ppo``:
+the shipped policies in ``agents/pretrained/``, or any SB3 zip by path) flies
+
+* the ``grid × grid`` lattice of a 2-D slice (default (β, p), other states 0), batched, through
+  :func:`highalpha_env.analysis.regions.attraction_mask`: the **attraction fraction**, and the
+  number of attracted points outside the open-loop controllable region (a bug unless 0);
+* a random test set of ``test-n`` starts from the env's START distribution (fixed seed):
+  **success rate**, **mean recovery time** (s, of the recovered starts), departure rate and
+  control effort (RMS applied deflection and total actuator travel, deg),
+
+and the open-loop **controllable fraction** of the slice (rate limits on) is the upper bound.
+Output: a table on the terminal, JSON (DESIGN.md shape; default ``out/eval_<model>_a<α0>.json``),
+a figure of the attraction regions over the controllability boundary (default ``.png`` beside
+the JSON), and with ``--rerun`` one ``.rrd`` recording with every controller's rollout from
+the same hard initial condition (episode i = the i-th controller).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+CLASSICAL = ("lqr", "place")
+SHIPPED = ("sac", "ppo")
+DEFAULT_CONTROLLERS = "lqr,place,sac,ppo"
+COLORS = {"lqr": "tab:blue", "place": "tab:orange", "sac": "tab:green", "ppo": "tab:red"}
+
+
+def build_controller(name: str, core, model: str, alpha: float):
+    """A policy with SB3 ``predict`` by name (``lqr``, ``place``, ``sac``, ``ppo``) or zip path."""
+    from agents.rl import load_policy, pretrained_path
+    from highalpha_env.analysis.regions_cli import make_policy
+    if name in CLASSICAL:
+        return make_policy(name, core)
+    if name in SHIPPED:
+        return load_policy(pretrained_path(name, model, alpha), name=name)
+    if name.endswith(".zip"):
+        return load_policy(name)
+    raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CLASSICAL + SHIPPED)} or a path to an SB3 .zip")
+
+
+def controller_label(name: str) -> str:
+    return Path(name).stem if name.endswith(".zip") else name
+
+
+def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split(","), grid=41,
+             slice_="beta,p", test_n=200, test_seed=2026, return_masks=False, log=print):
+    """Every controller on the same slice lattice and the same random test set.
+
+    Parameters
+    ----------
+    alpha : float
+        Trim angle of attack, deg.
+    model : {"unsteady", "derivative", "nonlinear"}
+    controllers : sequence of str
+        Names (``lqr``, ``place``, ``sac``, ``ppo``) or SB3 zip paths.
+    grid : int
+        Lattice points per axis of the slice (≥ 3).
+    slice_ : str
+        Two of beta, p, r, phi.
+    test_n, test_seed : int
+        Size and seed of the random test set (env START distribution).
+    return_masks : bool
+        Also return the slice, the controllable mask and each attraction mask.
+
+    Returns
+    -------
+    dict
+        The DESIGN.md JSON: ``alpha``, ``model``, ``controllable_fraction`` and
+        ``controllers: {name: {attraction_fraction, success_rate, mean_recovery_s, ...}}``.
+        A controller that cannot be built (e.g. pole placement when (A, B) is not controllable)
+        has ``{"error": message}`` instead.
+    """
+    from agents.rl import fly, summarize
+    from highalpha_env.analysis.regions import Slice, attraction_mask, controllable_mask, outside_count
+    from highalpha_env.analysis.regions_cli import make_core
+    from highalpha_env.env import START, sample_initial_states
+
+    if not (isinstance(test_n, (int, np.integer)) and test_n >= 1):
+        raise ValueError(f"test-n = {test_n!r} must be an integer >= 1")
+    core = make_core(model, alpha)
+    sl = Slice.make(slice_, None, grid, core.state_names)
+    t0 = time.perf_counter()
+    ctrl = controllable_mask(core.dyn, sl, "tv,aileron", rate_limits=True)
+    log(f"controllable region ({sl.grid}x{sl.grid}, rate limits on): {ctrl.mean():.3f} "
+        f"[{time.perf_counter() - t0:.1f} s]")
+    x_test = sample_initial_states(np.random.default_rng(test_seed), test_n, core.state_names)
+    out = {"alpha": float(alpha), "model": model, "inputs": ["tv", "aileron"], "slice": list(sl.names),
+           "bounds": sl.bounds_json(), "grid": sl.grid, "rate_limits": True,
+           "controllable_fraction": float(ctrl.mean()),
+           "test_set": {"n": int(test_n), "seed": int(test_seed), "distribution": "START", "start": START},
+           "controllers": {}}
+    masks = {}
+    # policies are built first, so that a missing shipped policy fails before any flying
+    built = {}
+    for name in controllers:
+        label = controller_label(name)
+        try:
+            built[label] = build_controller(name, core, model, alpha)
+        except (ValueError, np.linalg.LinAlgError) as e:
+            if name not in CLASSICAL:
+                raise
+            built[label] = e
+    for label, pol in built.items():
+        if isinstance(pol, Exception):
+            out["controllers"][label] = {"error": str(pol)}
+            log(f"{label:>8}: cannot be built: {pol}")
+            continue
+        t0 = time.perf_counter()
+        att = attraction_mask(pol, core, sl)
+        figs = summarize(fly(pol, core, x_test))
+        masks[label] = att
+        out["controllers"][label] = {
+            "attraction_fraction": float(att.mean()), **figs,
+            "attracted_outside_controllable": outside_count(att, ctrl, sl.grid),
+            "wall_s": round(time.perf_counter() - t0, 1)}
+        if getattr(pol, "meta", None):
+            m = pol.meta
+            out["controllers"][label]["policy"] = {"algo": m.get("algo"), "steps": m.get("steps"),
+                                                   "seed": m.get("seed"), "trained_on": m.get("model")}
+        log(f"{label:>8}: attraction {att.mean():.3f}, success {figs['success_rate']:.3f} "
+            f"[{time.perf_counter() - t0:.1f} s]")
+    return (out, sl, ctrl, masks) if return_masks else out
+
+
+def format_table(out: dict) -> str:
+    """The comparison as a text table."""
+    head = (f"{out['model']} model, alpha0 = {out['alpha']:g} deg, slice {','.join(out['slice'])} "
+            f"{out['grid']}x{out['grid']}, test set {out['test_set']['n']} starts (seed {out['test_set']['seed']})\n"
+            f"open-loop controllable fraction: {out['controllable_fraction']:.3f}\n")
+    cols = ("controller", "attraction", "success", "recovery s", "departed", "rms defl°", "travel°", "outside")
+    rows = [cols]
+    for name, c in out["controllers"].items():
+        if "error" in c:
+            rows.append((name, "error: " + c["error"][:60], "", "", "", "", "", ""))
+            continue
+        rec = "-" if c["mean_recovery_s"] is None else f"{c['mean_recovery_s']:.2f}"
+        rows.append((name, f"{c['attraction_fraction']:.3f}", f"{c['success_rate']:.3f}", rec,
+                     f"{c['departure_rate']:.3f}", f"{c['rms_deflection_deg']:.2f}", f"{c['travel_deg']:.0f}",
+                     str(c["attracted_outside_controllable"])))
+    w = [max(len(r[i]) for r in rows if not r[1].startswith("error") or i == 0) for i in range(len(cols))]
+    lines = []
+    for r in rows:
+        if r[1].startswith("error"):
+            lines.append(f"{r[0]:<{w[0]}}  {r[1]}")
+        else:
+            lines.append("  ".join(f"{v:<{w[0]}}" if i == 0 else f"{v:>{w[i]}}" for i, v in enumerate(r)))
+    lines.insert(1, "-" * len(lines[0]))
+    return head + "\n".join(lines)
+
+
+def plot(path, out, sl, ctrl, masks):
+    """Attraction regions (one outline per controller) over the controllability boundary, and bars."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from highalpha_env.analysis.regions_cli import _draw, _label
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.8), gridspec_kw={"width_ratios": [1.25, 1]})
+    a, b = sl.axes_deg()
+    extra = iter(("tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"))
+    colors = {}
+    for name, m in masks.items():
+        colors[name] = COLORS.get(name) or next(extra, "tab:gray")
+        ax.contourf(a, b, m.reshape(sl.grid, sl.grid).astype(float), levels=[0.5, 1.5],
+                    colors=[colors[name]], alpha=0.12)
+        if m.any() and not m.all():
+            _draw(ax, sl, m, colors=colors[name], linewidths=1.8)
+        ax.plot([], [], "-", color=colors[name], lw=2, label=f"{name} ({m.mean():.0%})")
+    if ctrl.all():
+        ax.plot([], [], "k-", lw=2.5, label="controllable (100%: boundary outside the slice)")
+    else:
+        _draw(ax, sl, ctrl, colors="k", linewidths=2.5)
+        ax.plot([], [], "k-", lw=2.5, label=f"controllable ({out['controllable_fraction']:.0%})")
+    _label(ax, sl)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_title("attraction regions and the open-loop controllable region")
+    names = [n for n in out["controllers"] if "error" not in out["controllers"][n]]
+    x = np.arange(len(names))
+    att = [out["controllers"][n]["attraction_fraction"] for n in names]
+    suc = [out["controllers"][n]["success_rate"] for n in names]
+    bx.bar(x - 0.2, att, 0.4, label="attraction fraction (slice)", color=[colors[n] for n in names])
+    bx.bar(x + 0.2, suc, 0.4, label="success rate (random starts)", color=[colors[n] for n in names],
+           alpha=0.45, hatch="//")
+    bx.axhline(out["controllable_fraction"], color="k", lw=1.5, ls="--", label="controllable fraction")
+    bx.set_xticks(x, names)
+    bx.set_ylim(0, 1.05)
+    bx.legend(fontsize=8, loc="upper left")
+    bx.grid(alpha=0.3, axis="y")
+    bx.set_title(f"test set: {out['test_set']['n']} starts from START")
+    fig.suptitle(f"Controllers compared: {out['model']} model, α0 = {out['alpha']:g}°, "
+                 f"δ_Tψ + δ_a, saturated and rate-limited")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def pick_hard_point(sl, ctrl, masks):
+    """The attracted lattice point farthest out (box-normalised) that not every controller brings home,
+    else the farthest attracted one; returns ({name: deg}, index) or (None, None)."""
+    if not masks:
+        return None, None
+    M = np.array(list(masks.values()))
+    some, every = M.any(axis=0), M.all(axis=0)
+    cand = some & ~every if (some & ~every).any() else some
+    if not cand.any():
+        return None, None
+    a, b = sl.axes_deg()
+    A, B = np.meshgrid(a, b, indexing="xy")
+    half = [max(abs(lo), abs(hi)) for lo, hi in sl.bounds]
+    rad = np.hypot(A.ravel() / half[0], B.ravel() / half[1])
+    i = int(np.argmax(np.where(cand, rad, -1.0)))
+    return {sl.names[0]: float(A.ravel()[i]), sl.names[1]: float(B.ravel()[i])}, i
+
+
+def parse_point(s: str) -> dict:
+    """``beta=20,p=30`` (deg, deg/s) -> {"beta": 20.0, "p": 30.0}."""
+    pt = {}
+    for part in s.split(","):
+        k, _, v = part.partition("=")
+        if k.strip() not in ("beta", "p", "r", "phi") or not v:
+            raise ValueError(f"--hard {s!r}: expected e.g. beta=20,p=30 (states beta, p, r, phi in deg, deg/s)")
+        pt[k.strip()] = float(v)
+    return pt
+
+
+def record(path, alpha, model, controllers, point_deg: dict, duration_s=30.0):
+    """One rollout per controller from the same initial state into one ``.rrd`` (episode i = i-th)."""
+    import rerun as rr
+    from highalpha_env.analysis.regions_cli import make_core
+    from highalpha_env.recording import RolloutWriter
+
+    core = make_core(model, alpha)
+    x0 = np.zeros((1, core.n))
+    for k, v in point_deg.items():
+        x0[0, core.state_names.index(k)] = math.radians(v)
+    ac = core.dyn.aircraft
+    w = RolloutWriter(path, core.state_names, core.dt, core.alpha_deg, ac.span_m, ac.area_m2)
+    legend = []
+    for i, (label, pol) in enumerate(controllers.items()):
+        obs = core.reset(x0)
+        if hasattr(pol, "reset"):
+            pol.reset()
+        xs, acts, cmds, rews = [core.x[0].copy()], [np.degrees(core.delta[0])], [], []
+        start, info = np.ones(1, bool), None
+        for _ in range(round(duration_s / core.dt)):
+            act, _ = pol.predict(obs, episode_start=start, deterministic=True)
+            start[:] = False
+            obs, rew, term, _, info = core.step(np.asarray(act, float).reshape(1, core.act_dim))
+            xs.append(info["state"][0]); acts.append(info["actuators_deg"][0])
+            cmds.append(info["commands_deg"][0]); rews.append(rew[0])
+            if term[0]:
+                break
+        ok, t_rec = bool(info["is_success"][0]), float(info["recovery_time_s"][0])
+        w.write_episode(i, np.array(xs), np.array(acts), np.array(cmds), np.array(rews), ok, t_rec)
+        legend.append(f"ep {i} = {label}: " + (f"recovered at {t_rec:.2f} s" if ok else
+                                               ("departed" if term[0] else "not recovered")))
+    start_txt = ", ".join(f"{k} = {v:g}" for k, v in point_deg.items())
+    w.rec.log("/controllers", rr.TextDocument(f"{model} model, alpha0 = {alpha:g} deg, start {start_txt} "
+                                              "(deg, deg/s)\n" + "\n".join(legend)), static=True)
+    w.close()
+    return legend
+
+
+def main(argv=None) -> int:
+    from highalpha_env.aero import MODELS
+    from highalpha_env.analysis.regions_cli import make_core
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--alpha", type=float, default=40.0, metavar="DEG", help="trim angle of attack (default 40)")
+    ap.add_argument("--model", choices=MODELS, default="unsteady")
+    ap.add_argument("--controllers", default=DEFAULT_CONTROLLERS,
+                    help="comma-separated: lqr, place, sac, ppo, or PATH.zip (default lqr,place,sac,ppo)")
+    ap.add_argument("--grid", type=int, default=41, help="lattice points per slice axis, >= 3 (default 41)")
+    ap.add_argument("--slice", default="beta,p", help="two of beta,p,r,phi (default beta,p)")
+    ap.add_argument("--test-n", type=int, default=200, help="random test starts (default 200)")
+    ap.add_argument("--test-seed", type=int, default=2026)
+    ap.add_argument("--json", metavar="OUT.json", help="default out/eval_<model>_a<alpha>.json")
+    ap.add_argument("--plot", metavar="OUT.png", help="default: the JSON path with .png")
+    ap.add_argument("--rerun", metavar="OUT.rrd", help="rollouts from one hard start, every controller")
+    ap.add_argument("--hard", metavar="beta=DEG,p=DPS",
+                    help="start of the --rerun rollouts (default: the farthest attracted slice point "
+                         "that not every controller brings home)")
+    ap.add_argument("--quiet", action="store_true", help="only the table")
+    args = ap.parse_args(argv)
+
+    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    for n in names:
+        if n not in CLASSICAL + SHIPPED and not n.endswith(".zip"):
+            ap.error(f"unknown controller {n!r}; allowed: {', '.join(CLASSICAL + SHIPPED)} or a path to an SB3 .zip")
+        if n.endswith(".zip") and not Path(n).is_file():
+            ap.error(f"controller {n!r}: no such file")
+    if len({controller_label(n) for n in names}) != len(names) or not names:
+        ap.error(f"--controllers {args.controllers!r} must name one or more distinct controllers")
+    try:
+        hard = parse_point(args.hard) if args.hard else None
+    except ValueError as e:
+        ap.error(str(e))
+    log = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
+    t0 = time.perf_counter()
+    try:
+        out, sl, ctrl, masks = evaluate(args.alpha, args.model, names, args.grid, args.slice,
+                                        args.test_n, args.test_seed, return_masks=True, log=log)
+    except (ValueError, FileNotFoundError) as e:
+        ap.error(str(e))
+    out["wall_s"] = round(time.perf_counter() - t0, 1)
+    json_path = Path(args.json or f"out/eval_{args.model}_a{args.alpha:g}.json")
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    plot_path = Path(args.plot or json_path.with_suffix(".png"))
+    plot_path.parent.mkdir(parents=True, exist_ok=True)
+    if args.rerun:
+        pt = hard
+        if pt is None:
+            pt, _ = pick_hard_point(sl, ctrl, masks)
+        if pt is None:
+            pt = {sl.names[0]: 15.0}
+        core = make_core(args.model, args.alpha)
+        pols = {controller_label(n): build_controller(n, core, args.model, args.alpha)
+                for n in names if "error" not in out["controllers"][controller_label(n)]}
+        legend = record(args.rerun, args.alpha, args.model, pols, pt)
+        out["rerun"] = {"path": str(args.rerun), "start_deg": pt, "episodes": legend}
+    json_path.write_text(json.dumps(out, indent=2) + "\n")
+    plot(plot_path, out, sl, ctrl, masks)
+    print(format_table(out))
+    print(f"wrote {json_path}, {plot_path}" + (f", {args.rerun}" if args.rerun else "") +
+          f"  [{time.perf_counter() - t0:.0f} s]")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
