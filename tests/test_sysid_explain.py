@@ -135,6 +135,22 @@ def test_large_sideslip_time_scale_after_the_lag(tmp_path_factory):
     assert f.params["tau2"] == pytest.approx(tr.tau * tr.tau_ratio, rel=0.05)
 
 
+def test_aileron_effectiveness_from_runs_with_delta_a(tmp_path_factory):
+    ex, truth = run_case(tmp_path_factory, "ctl", hidden="Cl:control,Cn:control", alphas=(30.0, 35.0), seed=16)
+    assert sorted(added(ex)) == [("control", "Cl", (30, 35)), ("control", "Cn", (30, 35))]
+    check_noise_level(ex)
+    for c in ("Cl", "Cn"):
+        for f in ex.final.fits[c]:
+            want = truth[float(round(f.alpha_deg))][c].C_da
+            assert f.params["C_da"] == pytest.approx(want, rel=0.05)
+    from highalpha_env.sysid.model import FallbackWarning
+    with pytest.warns(FallbackWarning) as w:
+        fitted = ex.aero_model()
+    assert not any("da" in fb for fb in fitted.fallbacks if not fb.startswith("Cy")), fitted.fallbacks
+    assert fitted.linear(35.0).derivs["Cl"]["da"] == pytest.approx(ex.final.fits["Cl"][1].params["C_da"])
+    assert w
+
+
 def test_fitting_code_never_imports_the_truth_model():
     """fit, diagnose, effects, data and model do not import synth (only calibrate does)."""
     root = Path(__file__).resolve().parents[1] / "highalpha_env" / "sysid"

@@ -199,9 +199,7 @@ class FittedAero(AeroModel):
                         x = base.static_beta(c)
                 d[v] = x
             derivs[c] = d
-            if lag is not None:
-                if c == "Cy":
-                    raise ValueError("a fitted side-force lag has no place in eq. (14) (the paper neglects C_y,d)")
+            if lag is not None:  # a side-force lag is a state too (the paper neglects it; the data may not)
                 lags.append(Lag(c, lag[0], lag[1]))
         return LinearAero(a, derivs, tuple(lags))
 

@@ -34,6 +34,7 @@ For C in (Cl, Cn) with the hidden set H::
     lag in H:     C_β = C_β,att and τ dC_d/dt̂ + C_d = C_β,d β              (eq. 3, 11)
     static_nonlinear: the vortex part steepens, C_β,d (β + c₃ β³) (table C*_d_cubic);
                   with a lag it is the lag's input, without one an instantaneous term
+    control:      + C_δa δa (table C*_da); every run then carries an aileron sinusoid
     lag_sideslip: τ(|β|) of Fig. 7 (τ₁ up to ψ₁, linear to τ₂ at ψ₂), aircraft [nonlinear]
     hysteresis:   eq. (6), dC_d/dt̂ = k0 + ΔC/τ + k2 ΔC² + k3 ΔC³, ΔC = C_β,d β − C_d
 
@@ -59,7 +60,9 @@ from scipy.integrate import solve_ivp
 from ..aircraft import Aircraft
 from .data import write_csv
 
-HIDDEN_EFFECTS = ("lag", "static_nonlinear", "lag_sideslip", "hysteresis")
+HIDDEN_EFFECTS = ("lag", "static_nonlinear", "lag_sideslip", "hysteresis", "control")
+AILERON_AMPLITUDE_DEG = 5.0  # δa excitation when a control effect is hidden
+AILERON_FREQUENCY_RATIO = 2.37  # δa frequency / forcing frequency (incommensurate with the harmonics)
 TRUTH_COEFFICIENTS = ("Cl", "Cn", "Cy")
 _HIDDEN_RE = re.compile(r"^(Cl|Cn|Cy):([a-z_]+)(?:(>=|<=)(-?[0-9.]+))?$")
 DEFAULT_HYSTERESIS = {"k0": 0.0, "k2": 0.0, "k3_tau_dc2": 1.0, "dc_ref": 0.02}
@@ -110,9 +113,9 @@ def parse_hidden(spec) -> tuple:
         coef, eff, op, val = m.groups()
         if eff not in HIDDEN_EFFECTS:
             raise ValueError(f"hidden effect {it!r}: unknown effect {eff!r}; allowed: {', '.join(HIDDEN_EFFECTS)}")
-        if coef == "Cy" and eff != "static_nonlinear":
+        if coef == "Cy" and eff not in ("static_nonlinear", "control"):
             raise ValueError(f"hidden effect {it!r}: the truth database has no side-force lag "
-                             f"(the paper neglects C_y,d); only Cy:static_nonlinear is possible")
+                             f"(the paper neglects C_y,d); only Cy:static_nonlinear or Cy:control is possible")
         lo, hi = -math.inf, math.inf
         if op == ">=":
             lo = float(val)
@@ -142,6 +145,7 @@ class TruthCoefficient:
     k0: float
     k2: float
     k3: float
+    C_da: float = 0.0  # per rad, nonzero only with a hidden control effect
 
     def tau_of(self, beta):
         if not self.lag_sideslip:
@@ -156,8 +160,8 @@ class TruthCoefficient:
         dC = self.lag_input(beta) - Cd
         return self.k0 + dC / self.tau_of(beta) + self.k2 * dC * dC + self.k3 * dC ** 3
 
-    def instantaneous(self, beta, p_hat, r_hat):
-        c = self.C_beta * beta + self.C_p * p_hat + self.C_r * r_hat
+    def instantaneous(self, beta, p_hat, r_hat, delta_a=0.0):
+        c = self.C_beta * beta + self.C_p * p_hat + self.C_r * r_hat + self.C_da * delta_a
         if not self.lag:
             c = c + self.C_beta_d * self.cubic * beta ** 3
         return c
@@ -190,7 +194,8 @@ def truth_at(aircraft: Aircraft, alpha0: float, hidden: tuple, hysteresis: dict 
             C_beta_d=bd, tau=tau_eff, cubic=cub, lag_sideslip="lag_sideslip" in here,
             tau_ratio=nl["tau_ratio"], psi1=math.radians(nl["tau_psi1_deg"]),
             psi2=math.radians(nl["tau_psi2_deg"]),
-            k0=hy["k0"] if "hysteresis" in here else 0.0, k2=hy["k2"] if "hysteresis" in here else 0.0, k3=k3)
+            k0=hy["k0"] if "hysteresis" in here else 0.0, k2=hy["k2"] if "hysteresis" in here else 0.0, k3=k3,
+            C_da=t(f"{c}_da") if "control" in here else 0.0)
     return out
 
 
@@ -225,8 +230,13 @@ def kinematics(axis: str, alpha0_rad: float, amp_rad: float, omega: float, t):
 
 def simulate_run(truth: dict, axis: str, alpha0_deg: float, k: float, amp_deg: float, *,
                  V: float, span_m: float, samples: int, periods: float, coefficients, rng,
-                 noise: dict, name: str, warmup_periods: float = 1.0) -> dict:
-    """One forced-oscillation run as CSV columns (deg, deg/s), with noise added."""
+                 noise: dict, name: str, warmup_periods: float = 1.0, aileron: bool = False) -> dict:
+    """One forced-oscillation run as CSV columns (deg, deg/s), with noise added.
+
+    With ``aileron`` the run also carries a ``delta_a`` column: a sinusoid of
+    :data:`AILERON_AMPLITUDE_DEG` at :data:`AILERON_FREQUENCY_RATIO` × the forcing frequency
+    (random phase), entering the truth as C_δa δa (tables ``C*_da``).
+    """
     omega = 2.0 * V * k / span_m
     T = 2 * math.pi / omega
     t = np.linspace(0.0, periods * T, samples)
@@ -250,9 +260,14 @@ def simulate_run(truth: dict, axis: str, alpha0_deg: float, k: float, amp_deg: f
         out["phi"] = np.degrees(ang)
     else:
         out["phi"] = np.zeros_like(t)
+    da = 0.0
+    if aileron:
+        da = math.radians(AILERON_AMPLITUDE_DEG) * np.sin(AILERON_FREQUENCY_RATIO * omega * t
+                                                          + rng.uniform(0, 2 * math.pi))
+        out["delta_a"] = np.degrees(da)
     for c in coefficients:
         tc = truth[c]
-        val = tc.instantaneous(beta, p * hat, r * hat) + Cd.get(c, 0.0)
+        val = tc.instantaneous(beta, p * hat, r * hat, da) + Cd.get(c, 0.0)
         out[c] = val + rng.normal(0.0, noise.get(c, 0.0), t.size)
     return out
 
@@ -329,7 +344,8 @@ def synthesize(path=None, *, hidden="Cl:lag", alphas=(25.0, 30.0, 35.0, 40.0), k
                     runs.append(simulate_run(tr, axis, float(a0), float(k), float(amp), V=V, span_m=span_m,
                                              samples=int(samples), periods=periods,
                                              coefficients=coefficients, rng=rng, noise=noise, name=name,
-                                             warmup_periods=warmup_periods))
+                                             warmup_periods=warmup_periods,
+                                             aileron=any(h.effect == "control" for h in hid)))
                     meta.append({"run": name, "alpha0": float(a0), "axis": axis, "k": float(k),
                                  "amplitude_deg": float(amp)})
     truth["runs"] = meta
