@@ -16,7 +16,7 @@ def run_columns(name, axis="roll", alpha0=35.0, amp=10.0, k=0.05, n=60):
     """A forced oscillation with exact kinematics (deg, deg/s) and a made-up Cl, Cn."""
     om = 2 * V * k / SPAN
     t = np.linspace(0, 2 * 2 * math.pi / om, n)
-    a, b, p, r, _ = kinematics(axis, math.radians(alpha0), math.radians(amp), om, t)
+    a, b, p, r, _, _ = kinematics(axis, math.radians(alpha0), math.radians(amp), om, t)
     return {"run": name, "t": t, "alpha": np.degrees(a), "beta": np.degrees(b), "p": np.degrees(p),
             "r": np.degrees(r), "V": np.full(n, V), "Cl": -0.1 * b, "Cn": 0.01 * b}
 
@@ -189,3 +189,24 @@ def test_fewer_samples_than_parameters(tmp_path):
     with pytest.raises(FitError, match=r"m\.csv: Cl at alpha 35.0 deg \(runs R1, R2\): 8 samples for 8 "
                                        r"parameters of static, rotary, lag; need more samples than parameters"):
         fit(m, "static,rotary,Cl:lag")
+
+
+@pytest.mark.parametrize("axis", ["roll", "yaw"])
+def test_synthetic_kinematics_are_exact_body_axis_rotations(axis):
+    """α, β and bank from rotating the pitched model about its own x or z axis (scipy Rotation)."""
+    from scipy.spatial.transform import Rotation
+
+    a0, amp = math.radians(35.0), math.radians(30.0)
+    t = np.linspace(0, 2, 41)
+    alpha, beta, p, r, ang, phi = kinematics(axis, a0, amp, 3.0, t)
+    for i in range(t.size):
+        spin = Rotation.from_euler("x" if axis == "roll" else "z", ang[i])
+        body_to_tunnel = Rotation.from_euler("y", a0) * spin
+        u, v, w = body_to_tunnel.inv().apply([1.0, 0.0, 0.0])  # body velocity relative to the air
+        assert alpha[i] == pytest.approx(math.atan2(w, u), abs=1e-12)
+        assert beta[i] == pytest.approx(math.asin(v), abs=1e-12)
+        yaw_e, pitch_e, bank_e = body_to_tunnel.as_euler("ZYX")
+        assert phi[i] == pytest.approx(bank_e, abs=1e-12)
+    rate = amp * 3.0 * np.cos(3.0 * t)
+    np.testing.assert_allclose(p if axis == "roll" else r, rate)
+    np.testing.assert_allclose(r if axis == "roll" else p, 0.0)

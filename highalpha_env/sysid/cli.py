@@ -283,7 +283,8 @@ def register(sub):
                                   "with hidden effects and noise, and write the CSV format.")
     s.add_argument("out", metavar="OUT.csv")
     s.add_argument("--hidden", default="Cl:lag",
-                   help="hidden effects, e.g. 'Cl:lag>=30,Cn:static_nonlinear' or 'none' (default Cl:lag)")
+                   help="hidden effects COEF:EFFECT[>=A|<=A] with EFFECT in lag, static_nonlinear, lag_sideslip, "
+                        "hysteresis, control; e.g. 'Cl:lag>=30,Cn:static_nonlinear' or 'none' (default Cl:lag)")
     s.add_argument("--alpha", type=float, nargs="+", default=[25.0, 30.0, 35.0, 40.0], metavar="DEG")
     s.add_argument("--k", type=float, nargs="+", default=[0.025, 0.05, 0.075], metavar="K")
     s.add_argument("--amplitude", type=float, nargs="+", default=[10.0], metavar="DEG",

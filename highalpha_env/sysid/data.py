@@ -20,7 +20,8 @@ delta_t     thrust-vector angle                          deg    no
 
 Every problem raises :class:`MeasurementError` with one line naming the file, the line or
 run, and the column, and what is allowed. Nothing is dropped: a file either loads whole
-or not at all.
+or not at all. ``phi`` and ``delta_t`` are checked and kept but no effect uses them;
+``delta_a`` feeds the ``control`` effect.
 
 Derived quantities (used by the fit; SI and the paper's non-dimensional forms):
 

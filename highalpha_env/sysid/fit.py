@@ -276,7 +276,7 @@ class _Problem:
                 if req not in names:
                     raise FitError(f"{coef} at alpha {sig.alpha_deg:.1f} deg: effect {e.name!r} needs {req!r}")
             if e.needs_column == "delta_a" and sig.delta_a is None:
-                raise FitError(f"effect 'control' needs a delta_a column")
+                raise FitError(f"{coef} at alpha {sig.alpha_deg:.1f} deg: effect 'control' needs a delta_a column")
         self.lagged = "lag" in names
         self.nonlinear = any(e.nonlinear for e in self.effects)
         self.y = sig.y[coef]
@@ -317,7 +317,8 @@ class _Problem:
         return np.column_stack(cols + [free_response(self.sig, tau)])
 
     def solve_tau(self, tau):
-        """RSS and (θ_inst, θ_lag) for fixed τ, by projection onto the instantaneous columns."""
+        """(RSS, θ_lag, L) for fixed τ: the lag columns L and their gains, the instantaneous
+        parameters projected out (variable projection; :meth:`inst_solve` recovers them)."""
         L = self.lag_columns(tau)
         Lp = self.perp(L)
         th_l = _lsq(Lp, self.y_perp)

@@ -23,6 +23,11 @@ V (cos α0 cos ψ, −cos α0 sin ψ, sin α0) (nose right, ψ > 0, gives wind f
     β = −asin(cos α0 sin ψ),  α = atan(tan α0 / cos ψ),  r = ψ̇,  p = q = 0.
 
 For small angles β = φ sin α0 and β = −ψ cos α0, the forms of DESIGN.md and eq. (4).
+
+The ``phi`` column is the Euler bank angle of the model pitched to θ = α0 in the tunnel. The
+body-to-tunnel rotation is R_y(α0) R_x(φ) in roll — already the Z-Y-X Euler form, so the
+bank angle is φ — and R_y(α0) R_z(ψ) in yaw, whose third row (−sin α0 cos ψ, sin α0 sin ψ,
+cos α0) gives φ = atan2(R₃₂, R₃₃) = atan(tan α0 sin ψ).
 The reduced frequency is k = ωb/(2V) and the non-dimensional time t̂ = 2tV/b.
 
 Truth model (evaluated with the tables at the nominal α0)
@@ -214,7 +219,8 @@ def kinematics(axis: str, alpha0_rad: float, amp_rad: float, omega: float, t):
 
     Returns
     -------
-    alpha, beta, p, r, angle : arrays, rad and rad/s
+    alpha, beta, p, r, angle, phi : arrays, rad and rad/s (``angle`` is the rig rotation
+        φ or ψ, ``phi`` the Euler bank angle)
     """
     t = np.asarray(t, float)
     ang = amp_rad * np.sin(omega * t)
@@ -222,9 +228,10 @@ def kinematics(axis: str, alpha0_rad: float, amp_rad: float, omega: float, t):
     sa, ca, ta = math.sin(alpha0_rad), math.cos(alpha0_rad), math.tan(alpha0_rad)
     zero = np.zeros_like(t)
     if axis == "roll":
-        return np.arctan(ta * np.cos(ang)), np.arcsin(sa * np.sin(ang)), rate, zero, ang
+        return np.arctan(ta * np.cos(ang)), np.arcsin(sa * np.sin(ang)), rate, zero, ang, ang
     if axis == "yaw":
-        return np.arctan(ta / np.cos(ang)), -np.arcsin(ca * np.sin(ang)), zero, rate, ang
+        return (np.arctan(ta / np.cos(ang)), -np.arcsin(ca * np.sin(ang)), zero, rate, ang,
+                np.arctan(ta * np.sin(ang)))
     raise ValueError(f"axis {axis!r}: allowed roll, yaw")
 
 
@@ -241,13 +248,13 @@ def simulate_run(truth: dict, axis: str, alpha0_deg: float, k: float, amp_deg: f
     T = 2 * math.pi / omega
     t = np.linspace(0.0, periods * T, samples)
     a0, amp = math.radians(alpha0_deg), math.radians(amp_deg)
-    alpha, beta, p, r, ang = kinematics(axis, a0, amp, omega, t)
+    alpha, beta, p, r, ang, phi = kinematics(axis, a0, amp, omega, t)
     hat = span_m / (2.0 * V)
     lagged = [c for c in coefficients if truth[c].lag]
     Cd = {}
     if lagged:
         def rhs(tt, x):
-            _, b, _, _, _ = kinematics(axis, a0, amp, omega, np.array([tt]))
+            b = kinematics(axis, a0, amp, omega, np.array([tt]))[1]
             return [truth[c].rate_hat(b[0], x[i]) / hat for i, c in enumerate(lagged)]
         sol = solve_ivp(rhs, (-warmup_periods * T, t[-1]), np.zeros(len(lagged)), t_eval=t,
                         rtol=1e-9, atol=1e-12, method="RK45", max_step=T / 20)
@@ -256,10 +263,7 @@ def simulate_run(truth: dict, axis: str, alpha0_deg: float, k: float, amp_deg: f
         Cd = {c: sol.y[i] for i, c in enumerate(lagged)}
     out = {"run": name, "t": t, "alpha": np.degrees(alpha), "beta": np.degrees(beta),
            "p": np.degrees(p), "r": np.degrees(r), "V": np.full_like(t, V)}
-    if axis == "roll":
-        out["phi"] = np.degrees(ang)
-    else:
-        out["phi"] = np.zeros_like(t)
+    out["phi"] = np.degrees(phi)
     da = 0.0
     if aileron:
         da = math.radians(AILERON_AMPLITUDE_DEG) * np.sin(AILERON_FREQUENCY_RATIO * omega * t
