@@ -150,3 +150,13 @@ def test_readme_tutorial_runs_as_written(tmp_path, monkeypatch, capsys):
     explain_out = outs[[i for i, c in enumerate(cmds) if " explain " in c][-1]]
     assert re.search(r"1\s+Cl:lag @ 30,35,40\s+time lag of the vortical/separated flow", explain_out)
     assert "stopped: no candidate is significant" in explain_out
+    assert (tmp_path / "sysid_report" / "report.md").is_file() and (tmp_path / "sysid.rrd").is_file()
+    # the Python block that follows closes the loop on the same file
+    m = re.search(r"<!-- sysid-python -->\s*```python\n(.*?)```\s*<!-- /sysid-python -->", README.read_text(), re.S)
+    assert m, "README.md has no <!-- sysid-python --> block"
+    ns = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        exec(compile(m.group(1), "README.md", "exec"), ns)
+    assert ns["env"].reset(seed=0)[0].shape[0] >= 5
+    assert ns["LateralDynamics"](aero=ns["fitted"], alpha_deg=35).state_names[-1] == "Cl_d"
