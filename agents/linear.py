@@ -99,10 +99,17 @@ def place_gain(A, B, poles) -> np.ndarray:
         mult = int(np.sum(np.isclose(poles, p)))
         if mult > m:
             raise ValueError(f"pole {p} repeated {mult} times, more than rank B = {m} allows")
-    ctrb = np.linalg.matrix_rank(control.ctrb(A, B))
-    if ctrb < n:
-        raise ValueError(f"(A, B) is not controllable (rank {ctrb} < {n}): poles cannot be placed")
-    return -np.asarray(control.place(A, B, poles))
+    try:
+        K = -np.asarray(control.place(A, B, poles))
+    except Exception as e:  # python-control/scipy raise ValueError or LinAlgError
+        raise ValueError(f"poles {np.round(poles, 4).tolist()} cannot be placed: {e}") from None
+    # an uncontrollable mode keeps its open-loop eigenvalue whatever K is: check the result
+    got = np.sort_complex(np.linalg.eigvals(A + B @ K))
+    want = np.sort_complex(poles)
+    if not np.allclose(got, want, rtol=1e-4, atol=1e-6):
+        raise ValueError(f"(A, B) is not controllable enough to place {np.round(want, 4).tolist()}: "
+                         f"closed-loop poles came out {np.round(got, 4).tolist()}")
+    return K
 
 
 def paper_poles(model: str, V: float, V40: float) -> tuple:

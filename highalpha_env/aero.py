@@ -23,7 +23,7 @@ All three views read the same tables of an :class:`~highalpha_env.aircraft.Aircr
     The lag states follow eq. (6): dC_d/dt̂ = k0 + k1 ΔC + k2 ΔC² + k3 ΔC³ with
     ΔC = C_st(α0, β) − C_att(α0, β) − C_d, where the vortex part of the static curve is
     C_st − C_att = C_β,d (β + c₃ β³) (odd, steepening with |β|: the tables' ``C*_d_cubic``) and
-    k1 = 1/τ(|β|) with τ(|β|) of Fig. 7 (τ₁ up to ψ₁, linear to τ₂ = ratio·τ₁ at ψ₂, τ₂ beyond).
+    k1 = 1/τ(|β|) with τ(|β|) of Fig. 7 (τ₁ up to ψ₁, smoothly to τ₂ = ratio·τ₁ at ψ₂, τ₂ beyond).
     With k0 = k2 = 0 its linearisation at β = 0 is exactly the unsteady model.
 """
 
@@ -93,9 +93,14 @@ class NonlinearLag:
         return self.beta_d * beta * (1.0 + self.cubic * beta * beta)
 
     def tau(self, beta):
-        """τ(|β|) of Fig. 7, in t̂."""
+        """τ(|β|) of Fig. 7, in t̂: τ₁ up to ψ₁, τ₂ beyond ψ₂.
+
+        Fig. 7 draws a straight line between ψ₁ and ψ₂; here the quintic smoothstep
+        s³(10 − 15s + 6s²) joins them with continuous first and second derivatives, so the
+        right-hand side stays smooth enough for RK4 to keep its fourth order.
+        """
         s = np.clip((np.abs(beta) - self.psi1) / (self.psi2 - self.psi1), 0.0, 1.0)
-        return self.tau1 * (1.0 + (self.tau_ratio - 1.0) * s)
+        return self.tau1 * (1.0 + (self.tau_ratio - 1.0) * s * s * s * (10.0 + s * (6.0 * s - 15.0)))
 
     def rate_hat(self, beta, Cd):
         """dC_d/dt̂ of eq. (6)."""

@@ -240,7 +240,9 @@ def test_is_success_is_the_documented_held_recovery_criterion():
     box = np.radians([RECOVERY["beta_deg"], RECOVERY["p_dps"], RECOVERY["r_dps"]])
     rng = np.random.default_rng(0)
     # LQR with bursts of random kicks: the state enters, leaves and re-enters the box
-    kick = lambda k: (k // 150) % 3 == 1  # noqa: E731
+    # (kicks of 0.6 s: long enough to leave the box, short enough not to depart at the
+    # aircraft's 0.43 1/s divergence with the weak aileron of α0 = 40°)
+    kick = lambda k: (k // 150) % 3 == 1 and k % 150 < 30  # noqa: E731
     obs, info = env.reset(seed=0, options={"x0": {"beta": 3 * DEG}})
     inside, history = [bool(np.all(np.abs(info["state"][:3]) <= box))], []
     for k in range(MAX_EPISODE_STEPS):

@@ -81,11 +81,12 @@ def findings(ac: Aircraft, alphas=(20.0, 25.0, 30.0, 35.0, 40.0)) -> dict:
             pos = np.sort(lam_u.real[lam_u.real > 0])
             m["U40"] = min(pos[-1] - 0.6, 1.5 - pos[-1]) if len(pos) else -1.0
             m["U40one"] = -pos[0] if len(pos) > 1 else 0.0
-        lags = sorted(x["re"] for x in un if x["name"].startswith("lag"))
+        # C4: the uncoupled lag poles −2V/(bτ) within 25 % of the paper's values (test: 30 %)
         target = {20.0: (-2.7, -1.4), 35.0: (-0.3, -0.2)}.get(a)
         if target:
-            for got, want in zip(lags, target):
-                m[f"C4@{a:g}"] = min(m.get(f"C4@{a:g}", 1), 0.25 - abs(got / want - 1))
+            fc = ac.trim(a)
+            got = sorted(-2 * fc.V / (ac.span_m * ac.table(t, a)) for t in ("tau_l", "tau_n"))
+            m[f"C4@{a:g}"] = min(0.25 - abs(g / w - 1) for g, w in zip(got, target))
     # C5: k effect = mean eigenvalue shift (optimal pairing) from k = 0.026 to 0.07
     eff = {}
     for a in (25.0, 30.0, 35.0, 40.0):
@@ -121,6 +122,10 @@ def physical_penalty(t: dict) -> float:
     p += np.sum(np.maximum(1.0 - t["tau_l"], 0) ** 2) + np.sum(np.maximum(1.0 - t["tau_n"], 0) ** 2)
     p += np.sum(np.maximum(t["tau_l"] - 80, 0) ** 2) + np.sum(np.maximum(t["tau_n"] - 80, 0) ** 2)
     p += np.sum(np.maximum(np.abs(t["Cl_p_att"]) - 0.6, 0) ** 2 + np.maximum(np.abs(t["Cl_r_att"]) - 0.6, 0) ** 2)
+    # smooth tables: second differences across the design nodes, relative to each column's size
+    for c, v in t.items():
+        size = max(np.abs(v).max(), 1e-3)
+        p += 0.001 * np.sum((np.diff(v, 2) / size) ** 2)
     return float(p)
 
 
@@ -135,40 +140,41 @@ def design_from(ac: Aircraft) -> dict:
 
 
 NODE_BOUNDS = {  # physical box for one design node (see physical_penalty for the cross-node rules)
-    "Cl_beta_att": (-0.30, -0.02), "Cl_beta_d": (0.0, 0.6), "Cn_beta_att": (-0.03, 0.03),
+    "Cl_beta_att": (-0.30, -0.02), "Cl_beta_d": (0.0, 0.5), "Cn_beta_att": (-0.03, 0.03),
     "Cn_beta_d": (-0.03, 0.03), "Cl_p_att": (-0.6, -0.1), "Cl_r_att": (-0.1, 0.6),
     "Cn_p_att": (-0.15, 0.0), "Cn_r_att": (-0.25, -0.01), "tau_l": (8.0, 70.0), "tau_n": (8.0, 70.0),
     "Cy_beta": (-0.6, -0.2)}
 
 
-def search_node(base: Aircraft, start: dict, alpha: float, iters: int, seed: int = 0, wide: bool = False) -> dict:
-    """Differential evolution over the columns at one design node, the others held fixed."""
+def search_node(base: Aircraft, start: dict, alphas, iters: int, seed: int = 0, wide: bool = False) -> dict:
+    """Differential evolution over the columns at some design nodes, the others held fixed."""
     from scipy.optimize import differential_evolution
-    i = int(np.argmin(np.abs(DESIGN_ALPHA - alpha)))
-    x0 = np.array([start[c][i] for c in COLUMNS])
+    idx = [int(np.argmin(np.abs(DESIGN_ALPHA - a))) for a in alphas]
+    keys = [(c, i) for i in idx for c in COLUMNS]
+    x0 = np.array([start[c][i] for c, i in keys])
     bounds = [NODE_BOUNDS[c] if wide else
               (max(NODE_BOUNDS[c][0], x - 0.5 * abs(x) - 0.01), min(NODE_BOUNDS[c][1], x + 0.5 * abs(x) + 0.01))
-              for c, x in zip(COLUMNS, x0)]
+              for (c, _), x in zip(keys, x0)]
     x0 = np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds])
     scale = np.array([b - a for a, b in bounds])
 
     def unpack(z):
         t = {c: start[c].copy() for c in COLUMNS}
-        for c, v in zip(COLUMNS, z):
+        for (c, i), v in zip(keys, z):
             t[c][i] = v
         return t
 
     def obj(z):
         t = unpack(z)
         try:
-            f = findings(aircraft_with(base, t), alphas=(alpha,))
+            f = findings(aircraft_with(base, t), alphas=tuple(alphas))
         except Exception:
             return 1e3
         viol = sum(min(v, 0.0) ** 2 for v in f["margins"].values())
         return 100 * viol + 1000 * physical_penalty(t) + 1e-2 * float(np.sum(((z - x0) / scale) ** 2))
 
     res = differential_evolution(obj, bounds, x0=x0, maxiter=iters, seed=seed, tol=1e-8, polish=True)
-    print(f"node {alpha:g}: objective {obj(x0):.4g} -> {res.fun:.4g}", file=sys.stderr)
+    print(f"nodes {list(alphas)}: objective {obj(x0):.4g} -> {res.fun:.4g}", file=sys.stderr)
     return unpack(res.x)
 
 
@@ -212,7 +218,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--search", action="store_true")
     ap.add_argument("--wide", action="store_true", help="search the whole physical box of the node")
-    ap.add_argument("--node", type=float, help="search only this design node (deg) by differential evolution")
+    ap.add_argument("--node", type=float, nargs="+", help="search only these design nodes (deg) by differential evolution")
     ap.add_argument("--iters", type=int, default=20000, help="maximum objective evaluations")
     a = ap.parse_args()
     ac = Aircraft.from_toml(TOML)

@@ -1,6 +1,14 @@
 """Eigenvalues of the linear lateral/directional models with mode labels (the paper's Fig. 9).
 
-Labels come from participation factors p_ik = |w_ik v_ik| (left eigenvector w, right
+Models with lag states are labelled by continuation from the uncoupled system: with the lag
+states' feedback into the moment equations scaled by ε, A(ε) is block triangular at ε = 0, so
+its eigenvalues are those of the attached-flow airframe (labelled as below) and the lag poles
+−2V/(bτ) exactly (the paper's "unsteady aerodynamic eigenvalues"); each is followed to ε = 1
+in small steps by nearest matching. This names the modes the way the paper describes them,
+"coupling of the lateral/directional modes eigenvalues with unsteady aerodynamic", even where
+a coupled mode participates mostly in a lag state.
+
+Rigid-body labels come from participation factors p_ik = |w_ik v_ik| (left eigenvector w, right
 eigenvector v, Verriest/Pérez-Arriaga): each eigenvalue is assigned to the state it
 participates most in, by a one-to-one assignment (Hungarian) between eigenvalues and the
 state "slots" below; a conjugate pair takes the label of its better-participating member.
@@ -45,7 +53,34 @@ def participation(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lam, P
 
 
-def label_modes(A: np.ndarray, state_names) -> list[dict]:
+def _continued_names(A: np.ndarray, state_names, steps: int = 400) -> tuple[np.ndarray, list]:
+    """Eigenvalues of A and their labels by continuation from the uncoupled lag states."""
+    A0 = A.copy()
+    A0[:4, 4:] = 0.0  # lag states no longer feed the moments: block-lower-triangular
+    rigid = _participation_names(A[:4, :4], list(state_names[:4]))
+    lam0 = np.linalg.eigvals(A[:4, :4])
+    lam = np.concatenate([lam0, np.diag(A)[4:]])
+    names = [rigid[i] for i in range(4)] + [_LABEL.get(s, s) for s in state_names[4:]]
+    for eps in np.linspace(0.0, 1.0, steps)[1:]:
+        new = np.linalg.eigvals(A0 + eps * (A - A0))
+        r, c = linear_sum_assignment(np.abs(lam[:, None] - new[None, :]))
+        lam = new[c[np.argsort(r)]]
+    return lam, names
+
+
+def _participation_names(A: np.ndarray, state_names) -> list:
+    """Labels of the eigenvalues of A, in ``np.linalg.eigvals(A)`` order, by participation."""
+    lam_ref = np.linalg.eigvals(A)
+    out = label_modes(A, state_names, continuation=False)
+    names = []
+    pool = list(out)
+    for z in lam_ref:
+        j = int(np.argmin([abs(complex(m["re"], m["im"]) - z) for m in pool]))
+        names.append(pool.pop(j)["name"])
+    return names
+
+
+def label_modes(A: np.ndarray, state_names, continuation: bool = True) -> list[dict]:
     """Eigenvalues of A with mode labels, ordered by mode then real part.
 
     The Dutch roll is the complex pair with the largest rigid-body participation (β, p, r, φ
@@ -62,6 +97,19 @@ def label_modes(A: np.ndarray, state_names) -> list[dict]:
     """
     lam, P = participation(A)
     state_names = list(state_names)
+    if continuation and len(state_names) > 4:
+        lam_c, names_c = _continued_names(A, state_names)
+        names = np.empty(len(lam), dtype=object)
+        free = list(range(len(lam)))
+        for z, nm in zip(lam_c, names_c):
+            j = min(free, key=lambda i: abs(lam[i] - z))
+            free.remove(j)
+            names[j] = nm
+        for i in range(len(lam)):  # one label per conjugate pair: the one of its upper member
+            if lam[i].imag > 1e-9:
+                j = int(np.argmin(np.abs(lam - lam[i].conj())))
+                names[j] = names[i]
+        return _mode_entries(lam, P, names, state_names)
     rigid = [state_names.index(s) for s in ("beta", "p", "r", "phi")]
     names = np.empty(len(lam), dtype=object)
     slots = list(range(len(state_names)))
@@ -83,6 +131,10 @@ def label_modes(A: np.ndarray, state_names) -> list[dict]:
             j = int(np.argmin(np.abs(lam - lam[i].conj())))
             best = i if P[col_of[i], i] >= P[col_of[j], j] else j
             names[i] = names[j] = names[best]
+    return _mode_entries(lam, P, names, state_names)
+
+
+def _mode_entries(lam, P, names, state_names) -> list[dict]:
     out = []
     for i in range(len(lam)):
         wn = float(abs(lam[i]))

@@ -23,8 +23,8 @@ from matplotlib.path import Path as MplPath
 from ..dynamics import LateralDynamics
 from .controllability import RateLimitedRegion, inside_amplitude_region, support_region
 
-#: default slice bounds (deg, deg/s): the departure limit in β, rates of a violent departure
-DEFAULT_BOUNDS = {"beta": (-25.0, 25.0), "p": (-60.0, 60.0), "r": (-30.0, 30.0), "phi": (-60.0, 60.0)}
+#: default slice bounds (deg, deg/s): the env's departure envelope (highalpha_env.env.DEPARTURE)
+DEFAULT_BOUNDS = {"beta": (-25.0, 25.0), "p": (-120.0, 120.0), "r": (-60.0, 60.0), "phi": (-60.0, 60.0)}
 UNIT = {"beta": "deg", "p": "dps", "r": "dps", "phi": "deg"}
 INPUTS = {"tv,aileron": (0, 1), "aileron": (1,), "tv": (0,)}
 
