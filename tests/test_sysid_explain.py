@@ -159,3 +159,40 @@ def test_fitting_code_never_imports_the_truth_model():
         mods = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
         mods |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         assert not any("synth" in m for m in mods), (name, mods)
+
+
+def test_flight_like_time_histories_with_jittered_sampling(tmp_path):
+    """Not forced oscillations: multisine roll, jittered sample times (the sample-by-sample lag
+    filter). No Fourier derivatives exist; the lag is still found from the time histories."""
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    from highalpha_env.sysid.data import write_csv
+    from highalpha_env.sysid.fit import fourier_derivatives
+
+    rng = np.random.default_rng(7)
+    b, V, a0, tau, bd = 0.9, 30.0, math.radians(35.0), 40.0, 0.25
+    runs = []
+    for j in range(4):
+        t = np.cumsum(np.r_[0.0, 0.01 + 0.002 * rng.random(799)])
+        phi_f = lambda x, j=j: math.radians(8) * (np.sin(2.1 * x + j) + 0.6 * np.sin(5.3 * x + 2 * j)  # noqa: E731
+                                                  + 0.3 * np.sin(9.7 * x))
+        beta_f = lambda x, f=phi_f: np.arcsin(math.sin(a0) * np.sin(f(x)))  # noqa: E731
+        sol = solve_ivp(lambda x, c: [2 * V / b * (bd * beta_f(x) - c[0]) / tau], (t[0], t[-1]), [0.003],
+                        t_eval=t, rtol=1e-10, atol=1e-13)
+        phi = phi_f(t)
+        p = math.radians(8) * (2.1 * np.cos(2.1 * t + j) + 3.18 * np.cos(5.3 * t + 2 * j) + 2.91 * np.cos(9.7 * t))
+        beta = beta_f(t)
+        cl = -0.18 * beta - 0.4 * p * b / (2 * V) + sol.y[0] + rng.normal(0, 0.001, t.size)
+        runs.append({"run": f"flight{j}", "t": t, "alpha": np.degrees(np.arctan(math.tan(a0) * np.cos(phi))),
+                     "beta": np.degrees(beta), "p": np.degrees(p), "r": 0 * t, "V": V + 0 * t, "Cl": cl})
+    path = write_csv(tmp_path / "flight.csv", runs, b)
+    meas = load_csv(path)
+    assert not any(r["forced_oscillation"] for r in fourier_derivatives(meas))
+    ex = explain(meas, "static,rotary")
+    assert added(ex) == [("lag", "Cl", (35,))]
+    f = ex.final.fits["Cl"][0]
+    assert abs(f.params["tau"] - tau) <= TAU_SE * f.se["tau"]
+    assert f.params["C_beta_d"] == pytest.approx(bd, rel=0.05)
+    assert ex.final.rms("Cl") <= RMS_TOL * 0.001
+    assert "lowers the rms" in ex.steps[1].added.evidence  # the τ-profile evidence, no Fourier table
