@@ -135,6 +135,16 @@ def test_nonlinear_fitted_model_drives_the_nonlinear_dynamics(tmp_path):
     assert f.is_nonlinear and f.beta_max() == pytest.approx(math.radians(np.max(np.abs(meas.columns["beta"]))))
     (nl,) = f.nonlinear_lags(35.0)
     assert nl.tau_ratio == pytest.approx(1.5, rel=0.05) and math.degrees(nl.psi1) == pytest.approx(10.0, abs=1.0)
+    # the fitted τ(|β|) and the dynamics' NonlinearLag.tau are the same function
+    from highalpha_env.sysid.fit import Fitter, _NonlinearLag, _Problem
+    F = Fitter(meas)
+    g = F.fit_group("Cl", 0, ["static", "rotary", "lag", "lag_sideslip"])
+    nlp = _NonlinearLag(_Problem(F.signals[0], "Cl", ["static", "rotary", "lag", "lag_sideslip"]))
+    x = np.concatenate([[math.log(g.params["tau"]), g.params["C_beta_d"], math.log(g.params["tau2"] / g.params["tau"]),
+                         math.radians(g.params["psi1_deg"]), math.radians(g.params["psi2_deg"] - g.params["psi1_deg"])],
+                        np.zeros(F.signals[0].n_runs)])
+    b = np.radians(np.linspace(0, 28, 57))[None, :].repeat(F.signals[0].n_runs, 0)
+    np.testing.assert_allclose(nlp.tau_of(nlp.unpack(x[None]), b)[0, 0], nl.tau(b[0]), rtol=1e-12)
     dyn = LateralDynamics(aero=f, alpha_deg=35.0)
     x = np.zeros((2, dyn.n))
     x[:, 0] = [math.radians(2.0), math.radians(20.0)]

@@ -21,7 +21,7 @@ control             C_δa δa (needs a delta_a column)                   C_da
 lag                 τ dC_d/dt̂ + C_d = C_β,d β, C_d(0) per run          tau, C_beta_d, C_d0/run
 static_nonlinear    C_β3 β³ (through the lag if C has one)             C_beta3
 hysteresis          eq. (6): k0 + ΔC/τ + k2 ΔC² + k3 ΔC³ (needs lag)   k0, k2, k3
-lag_sideslip        τ(|β|): τ up to ψ1, linear to τ2 at ψ2 (needs lag)  tau2, psi1_deg, psi2_deg
+lag_sideslip        τ(|β|): τ up to ψ1, τ2 beyond ψ2 (needs lag)       tau2, psi1_deg, psi2_deg
 ==================  =================================================  ======================
 
 Units: derivatives per rad (β in rad, p̂ = pb/2V, r̂ = rb/2V, δa in rad), τ in t̂ = 2tV/b,
@@ -158,7 +158,7 @@ class LagSideslip(Effect):
     short = "vortex time scale changes with |β| (Fig. 7)"
     meaning = ("flow-structure change at large sideslip: the vortex time scale changes beyond "
                "|β| = ψ1 and settles at τ2 beyond ψ2 (Fig. 7)")
-    formula = "τ(|β|) = τ for |β| ≤ ψ1, linear to tau2 at ψ2, tau2 beyond"
+    formula = "τ(|β|) = τ for |β| ≤ ψ1, tau2 beyond ψ2, a C² smoothstep between (as aero.NonlinearLag)"
     requires = ("lag",)
     nonlinear = True
 

@@ -512,13 +512,15 @@ class _NonlinearLag:
         return d
 
     def tau_of(self, d, beta):
-        """τ(|β|) of Fig. 7 for a batch: beta (R, K) → (S, R, K)."""
+        """τ(|β|) of Fig. 7 for a batch: beta (R, K) → (S, R, K) (τ up to ψ1, τ2 beyond ψ2)."""
         tau = d["tau"][:, :, None]
         if not self.side:
             return np.broadcast_to(tau, (tau.shape[0],) + beta.shape)
         psi1, psi2 = d["psi1"][:, :, None], d["psi2"][:, :, None]
-        s = np.clip((np.abs(beta)[None] - psi1) / (psi2 - psi1), 0.0, 1.0)  # Fig. 7's ramp
-        return tau * (1.0 + (d["ratio"][:, :, None] - 1.0) * s)
+        s = np.clip((np.abs(beta)[None] - psi1) / (psi2 - psi1), 0.0, 1.0)
+        # Fig. 7's transition from τ to τ2 between ψ1 and ψ2, in the C² quintic smoothstep form
+        # of highalpha_env.aero.NonlinearLag.tau, so a fitted model means the same in the dynamics
+        return tau * (1.0 + (d["ratio"][:, :, None] - 1.0) * s * s * s * (10.0 + s * (6.0 * s - 15.0)))
 
     def simulate(self, T):
         """Lag state for a parameter batch T (S, P): (S, R, L)."""

@@ -40,7 +40,8 @@ For C in (Cl, Cn) with the hidden set H::
     static_nonlinear: the vortex part steepens, C_β,d (β + c₃ β³) (table C*_d_cubic);
                   with a lag it is the lag's input, without one an instantaneous term
     control:      + C_δa δa (table C*_da); every run then carries an aileron sinusoid
-    lag_sideslip: τ(|β|) of Fig. 7 (τ₁ up to ψ₁, linear to τ₂ at ψ₂), aircraft [nonlinear]
+    lag_sideslip: τ(|β|) of Fig. 7 (τ₁ up to ψ₁, τ₂ beyond ψ₂, joined by the quintic
+                  smoothstep of highalpha_env.aero.NonlinearLag.tau), aircraft [nonlinear]
     hysteresis:   eq. (6), dC_d/dt̂ = k0 + ΔC/τ + k2 ΔC² + k3 ΔC³, ΔC = C_β,d β − C_d
 
 C_y = C_yβ β + C_yp p̂ + C_yr r̂ (no lag: the paper neglects it). The coefficients use the
@@ -156,7 +157,7 @@ class TruthCoefficient:
         if not self.lag_sideslip:
             return self.tau + 0.0 * beta
         s = np.clip((np.abs(beta) - self.psi1) / (self.psi2 - self.psi1), 0.0, 1.0)
-        return self.tau * (1.0 + (self.tau_ratio - 1.0) * s)
+        return self.tau * (1.0 + (self.tau_ratio - 1.0) * s * s * s * (10.0 + s * (6.0 * s - 15.0)))
 
     def lag_input(self, beta):
         return self.C_beta_d * beta * (1.0 + self.cubic * beta * beta)
