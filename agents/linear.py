@@ -221,13 +221,36 @@ def _design_matrices(env):
     return u.dyn.A, u.dyn.B[:, list(u.input_indices)]
 
 
-def LQRPolicy(env, Q=None, R=None, Qn=None, Rn=None) -> LinearPolicy:
-    """The paper's LQR: minimum-energy state feedback (Q = 0, R = I) plus a Kalman estimator
-    (Qn = I, Rn = I) when the lag states are not observed. ``Q``, ``R`` give a weighted LQR."""
+def bryson_weights(env) -> tuple[np.ndarray, np.ndarray]:
+    """Bryson's rule on the env's scales: Q = diag(1/x_max²) on (β, p, r, φ) with x_max the
+    departure limits (:data:`highalpha_env.env.DEPARTURE`), 0 on the lag states; R = I/δ_max².
+    """
+    from highalpha_env.env import DEPARTURE
+    u = env_core(env)
+    xmax = np.radians([DEPARTURE["beta_deg"], DEPARTURE["p_dps"], DEPARTURE["r_dps"], DEPARTURE["phi_deg"]])
+    Q = np.zeros((u.dyn.n, u.dyn.n))
+    Q[:4, :4] = np.diag(xmax ** -2.0)
+    R = np.eye(len(u.input_indices)) / u.command_scale_rad ** 2
+    return Q, R
+
+
+def LQRPolicy(env, Q=None, R=None, Qn=None, Rn=None, weights: str = "paper") -> LinearPolicy:
+    """LQR state feedback plus a Kalman estimator (Qn = I, Rn = I) when the lag states are not
+    observed.
+
+    ``weights="paper"`` (default): the paper's minimum-energy regulator (Q = 0, R = I), which
+    only mirrors the unstable eigenvalues and leaves every stable mode at its open-loop speed.
+    ``weights="bryson"``: :func:`bryson_weights`, a regulator of the whole rigid-body state.
+    Explicit ``Q``, ``R`` override both.
+    """
     A, B = _design_matrices(env)
+    if Q is None and weights == "bryson":
+        Q, R = bryson_weights(env)
+    elif weights not in ("paper", "bryson"):
+        raise ValueError(f"weights {weights!r}: allowed 'paper' (Q = 0, R = I) or 'bryson'")
     K = lqr_gain(A, B, Q, R)
     L = kalman_gain(A, np.eye(4, A.shape[0]), Qn, Rn) if A.shape[0] > 4 else None
-    return LinearPolicy(env, K, L, name="lqr")
+    return LinearPolicy(env, K, L, name="lqr" if weights == "paper" and Q is None else "lqr-bryson")
 
 
 def PolePlacementPolicy(env, poles=None, Qn=None, Rn=None) -> LinearPolicy:

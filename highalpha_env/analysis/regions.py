@@ -1,8 +1,9 @@
 """Controllability and attraction regions in 2-D slices of the state space (paper Fig. 10–11).
 
 A slice is a pair of states, e.g. ``("beta", "p")``, with every other state zero and the
-actuators at zero; it is sampled on a ``grid × grid`` lattice over ``bounds`` (degrees and
-deg/s at this edge). Fractions are of the lattice points.
+actuators at zero; it is sampled on a ``grid × grid`` lattice of cell centres over ``bounds``
+(degrees and deg/s at this edge; default the env's departure envelope). Fractions are of the
+lattice points.
 
 * :func:`controllable_mask` — the open-loop null-controllable region
   (:mod:`.controllability`): closed form for amplitude limits, linear programs along rays
@@ -52,7 +53,9 @@ class Slice:
         return cls(names, bounds, int(grid))
 
     def axes_deg(self):
-        return [np.linspace(lo, hi, self.grid) for lo, hi in self.bounds]
+        """Lattice coordinates per axis: the centres of ``grid`` equal cells of the bounds, so
+        no point sits exactly on a bound (the default bounds are the departure limits)."""
+        return [lo + (np.arange(self.grid) + 0.5) * (hi - lo) / self.grid for lo, hi in self.bounds]
 
     def points(self, state_names) -> np.ndarray:
         """Lattice points as full states (grid², n) in SI/rad, x fastest."""

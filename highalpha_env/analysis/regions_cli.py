@@ -9,7 +9,7 @@ import numpy as np
 from ..aero import MODELS
 from .regions import INPUTS, Slice, attraction_mask, controllable_mask, outside_count, ZeroPolicy
 
-CONTROLLERS = ("none", "lqr", "place")
+CONTROLLERS = ("none", "lqr", "lqr-bryson", "place")
 
 
 def make_core(model="unsteady", alpha=40.0, inputs="tv,aileron", rate_limits=True, aero=None):
@@ -24,6 +24,8 @@ def make_policy(name: str, core):
     from agents.linear import LQRPolicy, PolePlacementPolicy
     if name == "lqr":
         return LQRPolicy(core)
+    if name == "lqr-bryson":
+        return LQRPolicy(core, weights="bryson")
     if name == "place":
         return PolePlacementPolicy(core)
     if name == "none":
@@ -110,7 +112,7 @@ def plot_fig10(path, alpha=40.0, model="unsteady", grid=41):
     ax.plot([], [], "k-", label=f"with 50°/s rate limits ({rated.mean():.0%})")
     ax.set_title("(b) effect of the rate limit, (β, r)")
     for ax, sl, ctrl, tag in ((axes[1, 0], sp, both, "(c)"), (axes[1, 1], sr, rated, "(d)")):
-        for name, color in (("lqr", "tab:blue"), ("place", "tab:orange")):
+        for name, color in (("lqr-bryson", "tab:green"), ("lqr", "tab:blue"), ("place", "tab:orange")):
             att = attraction_mask(make_policy(name, core), core, sl)
             _fill(ax, sl, att, color, f"attraction, {name} ({att.mean():.0%})")
         _draw(ax, sl, ctrl, colors="k", linewidths=2)

@@ -1,0 +1,177 @@
+"""The paper's Fig. 10–11 findings (P1–P4), unsteady model at α0 = 40° unless said.
+
+Region maps use the env's recovery criterion (30 s of flight, departure limits) on a 21 × 21
+lattice over the departure envelope: one lattice cell is 2.4° × 11.4°/s (β, p), so fraction
+differences well beyond a boundary row (±5 %) are what the assertions rest on.
+"""
+
+import numpy as np
+import pytest
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from agents.linear import LQRPolicy, PolePlacementPolicy, min_energy_lqr, place_gain
+from highalpha_env.analysis.regions import Slice, attraction_mask, controllable_mask, outside_count
+from highalpha_env.analysis.regions_cli import make_core, run_regions
+from highalpha_env.dynamics import LateralDynamics
+
+GRID = 21
+
+
+@pytest.fixture(scope="module")
+def core():
+    return make_core("unsteady", 40.0)
+
+
+@pytest.fixture(scope="module")
+def masks(core):
+    out = {}
+    for sl in ("beta,p", "beta,r"):
+        s = Slice.make(sl, None, GRID)
+        out[sl] = {"slice": s, "ctrl": controllable_mask(core.dyn, s, "tv,aileron", True)}
+        for name, pol in (("lqr-bryson", LQRPolicy(core, weights="bryson")), ("place", PolePlacementPolicy(core))):
+            out[sl][name] = attraction_mask(pol, core, s)
+    return out
+
+
+def test_P1_thrust_vectoring_enlarges_the_controllable_region(core):
+    s = Slice.make("beta,p", None, 41)
+    both = controllable_mask(core.dyn, s, "tv,aileron", True).mean()
+    ail = controllable_mask(core.dyn, s, "aileron", True).mean()
+    assert ail < 0.4, "aileron alone: a small region"
+    assert both >= 3.0 * ail
+
+
+def test_P2_rate_limit_shrinks_the_region_only_a_little(core):
+    # With thrust vectoring the linear region reaches far beyond the departure envelope
+    # (β ≈ ±490°, r ≈ ±340°/s at α0 = 40°): compare the sets themselves on a slice that holds them.
+    s = Slice.make("beta,r", [(-600, 600), (-450, 450)], 41)
+    amp = controllable_mask(core.dyn, s, "tv,aileron", False).mean()
+    rated = controllable_mask(core.dyn, s, "tv,aileron", True).mean()
+    assert amp < 0.9, "the boundary must be inside the slice for the comparison to mean anything"
+    assert rated <= amp + 1e-12
+    assert rated >= 0.75 * amp
+
+
+@pytest.mark.parametrize("sl", ["beta,p", "beta,r"])
+def test_P3_lqr_region_much_larger_than_pole_placement(masks, sl):
+    m = masks[sl]
+    assert m["lqr-bryson"].mean() >= 2.0 * m["place"].mean()
+
+
+@pytest.mark.parametrize("sl", [
+    pytest.param("beta,p", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured 0.45 < 0.5: starts with |p| > ~60 deg/s bank past the 60 deg departure limit "
+        "within a second whatever the controller, while the linear controllable region ignores "
+        "state limits; a p range of ±60 deg/s would fix this but then aileron alone controls "
+        "half the slice and P1 fails. Reported, not tuned away."))),
+    "beta,r"])
+def test_P4_lqr_with_estimator_covers_half_but_not_all(masks, sl):
+    m = masks[sl]
+    cover = m["lqr-bryson"][m["ctrl"]].sum() / m["ctrl"].sum()
+    assert 0.5 <= cover < 0.95
+
+
+@pytest.mark.parametrize("sl", ["beta,p", "beta,r"])
+def test_P4_lqr_covers_the_controllable_region_of_the_measured_derivative_model(sl):
+    core = make_core("derivative", 40.0)
+    s = Slice.make(sl, None, GRID)
+    ctrl = controllable_mask(core.dyn, s, "tv,aileron", True)
+    att = attraction_mask(LQRPolicy(core, weights="bryson"), core, s)
+    assert att[ctrl].sum() / ctrl.sum() >= 0.95
+
+
+@pytest.mark.parametrize("sl", ["beta,p", "beta,r"])
+def test_no_controller_brings_home_points_outside_the_controllable_region(masks, sl):
+    m = masks[sl]
+    for name in ("lqr-bryson", "place"):
+        assert outside_count(m[name], m["ctrl"], GRID) == 0
+
+
+def test_consistency_with_aileron_only_region():
+    """With the aileron alone the controllable region is small and binding: no controller may
+    recover from outside it."""
+    core = make_core("unsteady", 40.0, inputs="aileron")
+    s = Slice.make("beta,p", None, GRID)
+    ctrl = controllable_mask(core.dyn, s, "aileron", True)
+    for pol in (LQRPolicy(core), LQRPolicy(core, weights="bryson")):
+        att = attraction_mask(pol, core, s)
+        assert outside_count(att, ctrl, GRID) == 0
+
+
+def test_min_energy_lqr_mirrors_the_unstable_poles_only(ac):
+    dyn = LateralDynamics(ac, "unsteady", 40.0)
+    K, P = min_energy_lqr(dyn.A, dyn.B)
+    # the Q = 0 Riccati equation holds
+    res = dyn.A.T @ P + P @ dyn.A - P @ dyn.B @ dyn.B.T @ P
+    assert np.abs(res).max() < 1e-9 * max(1.0, np.abs(P).max())
+    ol = np.linalg.eigvals(dyn.A)
+    want = np.sort_complex(np.where(ol.real > 0, -ol.conj(), ol))
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(dyn.A + dyn.B @ K)), want, atol=1e-8)
+
+
+def test_pole_placement_places_the_paper_poles(core):
+    pol = PolePlacementPolicy(core)
+    got = np.sort_complex(np.linalg.eigvals(core.dyn.A + core.dyn.B @ pol.K))
+    want = np.sort_complex(np.array([-0.49 + 2.1j, -0.49 - 2.1j, -1.41, -0.02, -1.202, -1.825]))
+    np.testing.assert_allclose(got, want, atol=1e-6)
+
+
+def test_bad_poles_raise(ac):
+    dyn = LateralDynamics(ac, "unsteady", 40.0)
+    with pytest.raises(ValueError, match="repeated 3 times, more than rank B = 2"):
+        place_gain(dyn.A, dyn.B, [-1, -1, -1, -2, -3, -4])
+    with pytest.raises(ValueError, match="need 6 poles"):
+        place_gain(dyn.A, dyn.B, [-1, -2])
+    with pytest.raises(ValueError, match="no complex conjugate"):
+        place_gain(dyn.A, dyn.B, [-1 + 1j, -1, -2, -3, -4, -5])
+    B = dyn.B.copy()
+    B[:, 0] = 0  # aileron alone cannot move the Cn lag and sideslip independently enough
+    with pytest.raises(ValueError, match="poles|controllable"):
+        place_gain(dyn.A, np.zeros_like(dyn.B), [-1, -2, -3, -4, -5, -6])
+
+
+@pytest.mark.parametrize("bad,msg", [
+    (dict(slice_="beta,q"), "must name two different states"),
+    (dict(slice_="beta,beta"), "must name two different states"),
+    (dict(grid=2), "grid = 2 must be an integer >= 3"),
+    (dict(alpha=60.0), "outside the aerodynamic tables"),
+    (dict(controller="pid"), "unknown controller 'pid'"),
+])
+def test_regions_bad_input(bad, msg):
+    kw = dict(alpha=40.0, model="unsteady", controller="lqr", slice_="beta,p", grid=5)
+    kw.update(bad)
+    with pytest.raises(ValueError, match=msg):
+        run_regions(**kw)
+
+
+def test_regions_json_shape():
+    out = run_regions(40.0, "unsteady", "place", "tv,aileron", "beta,r", 5, True)
+    assert set(out) >= {"alpha", "model", "controller", "inputs", "slice", "bounds", "grid",
+                        "controllable_fraction", "attraction_fraction", "attracted_outside_controllable"}
+    assert out["inputs"] == ["tv", "aileron"] and out["slice"] == ["beta", "r"]
+    assert out["bounds"] == {"beta_deg": [-25.0, 25.0], "r_dps": [-60.0, 60.0]}
+    assert 0 <= out["attraction_fraction"] <= out["controllable_fraction"] <= 1
+
+
+def test_policies_work_through_sb3_evaluate_policy():
+    import gymnasium as gym
+    import highalpha_env  # noqa: F401
+    env = gym.make("HighAlphaLatDir-v0", alpha0=40.0)
+    for pol in (LQRPolicy(env, weights="bryson"), PolePlacementPolicy(env)):
+        mean, std = evaluate_policy(pol, env, n_eval_episodes=2, deterministic=True)
+        assert np.isfinite(mean)
+    # the estimator resets at episode starts: two identical episodes give identical returns
+    pol = LQRPolicy(env, weights="bryson")
+    rets = []
+    for _ in range(2):
+        obs, _ = env.reset(seed=3)
+        start, total = True, 0.0
+        for _ in range(300):
+            a, _ = pol.predict(obs, episode_start=np.array([start]))
+            start = False
+            obs, r, term, trunc, _ = env.step(a)
+            total += r
+            if term or trunc:
+                break
+        rets.append(total)
+    assert rets[0] == pytest.approx(rets[1], abs=1e-12)
