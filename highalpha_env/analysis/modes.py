@@ -17,7 +17,7 @@ state "slots" below; a conjugate pair takes the label of its better-participatin
 slot      states               label
 ======== =================== ==========================================
 β, r      sideslip and yaw     ``dutch_roll`` (a real pair if it split)
-p         roll rate            ``roll``
+p         roll rate            ``roll`` (the faster when both are real)
 φ         bank angle           ``spiral``
 C_l,d     rolling-moment lag   ``lag_Cl``
 C_n,d     yawing-moment lag    ``lag_Cn``
@@ -125,6 +125,12 @@ def label_modes(A: np.ndarray, state_names, continuation: bool = True) -> list[d
     for r_, c_ in zip(rows, cols):
         names[free[r_]] = _LABEL.get(state_names[slots[c_]], state_names[slots[c_]])
         col_of[free[r_]] = slots[c_]
+    # roll subsidence vs spiral: when both are real, the faster one is the roll mode (at high α
+    # their participations mix and would otherwise decide on a few per cent)
+    rs = [i for i in free if names[i] in ("roll", "spiral") and abs(lam[i].imag) < 1e-9]
+    if len(rs) == 2:
+        fast, slow = sorted(rs, key=lambda i: -abs(lam[i]))
+        names[fast], names[slow] = "roll", "spiral"
     # a conjugate pair is one mode: give both the label of the member that participates more
     for i in free:
         if lam[i].imag > 1e-9:

@@ -7,7 +7,9 @@ import json
 import numpy as np
 
 from ..aero import MODELS
-from .regions import INPUTS, Slice, attraction_mask, controllable_mask, outside_count, ZeroPolicy
+from .controllability import RateLimitedRegion
+from .regions import (INPUTS, Slice, ZeroPolicy, _limits, attraction_mask, controllable_mask,
+                      outside_count, slice_boundary)
 
 CONTROLLERS = ("none", "lqr", "lqr-bryson", "place")
 
@@ -48,6 +50,18 @@ def run_regions(alpha=40.0, model="unsteady", controller="lqr", inputs="tv,ailer
            "controllable_fraction": float(ctrl.mean()), "attraction_fraction": float(att.mean()),
            "attracted_outside_controllable": outside_count(att, ctrl, sl.grid)}
     return (out, sl, ctrl, att) if return_masks else out
+
+
+def _boundary(ax, dyn, sl, inputs, rate_limits, label, **kw):
+    """The region's boundary polygon in the slice (exact radial function along 180 rays)."""
+    B, u_max, rate = _limits(dyn, inputs, rate_limits)
+    poly = slice_boundary(RateLimitedRegion(dyn.A, B, u_max, rate), dyn, sl)
+    if poly is not None:
+        poly = np.vstack([poly, poly[:1]])
+        ax.plot(poly[:, 0], poly[:, 1], label=label, **kw)
+    (x0, x1), (y0, y1) = sl.bounds
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
 
 
 def _draw(ax, sl, mask, **kw):
@@ -98,19 +112,21 @@ def plot_fig10(path, alpha=40.0, model="unsteady", grid=41):
     both = controllable_mask(core.dyn, sp, "tv,aileron", True)
     ail = controllable_mask(core.dyn, sp, "aileron", True)
     ax = axes[0, 0]
-    _draw(ax, sp, both, colors="k", linewidths=2)
-    _draw(ax, sp, ail, colors="tab:red", linewidths=2, linestyles="--")
-    ax.plot([], [], "k-", label=f"δ_Tψ + δ_a ({both.mean():.0%})")
-    ax.plot([], [], "--", color="tab:red", label=f"δ_a only ({ail.mean():.0%})")
+    _boundary(ax, core.dyn, sp, "tv,aileron", True, f"δ_Tψ + δ_a ({both.mean():.0%} of the slice)", color="k", lw=2)
+    _boundary(ax, core.dyn, sp, "aileron", True, f"δ_a only ({ail.mean():.0%})", color="tab:red", lw=2, ls="--")
     ax.set_title("(a) effect of thrust vectoring, (β, p)")
-    amp = controllable_mask(core.dyn, sr, "tv,aileron", False)
-    rated = controllable_mask(core.dyn, sr, "tv,aileron", True)
+    # with thrust vectoring the region reaches far beyond the departure envelope: a wide slice
+    wide = Slice.make("beta,r", [(-600, 600), (-450, 450)], grid)
+    amp = controllable_mask(core.dyn, wide, "tv,aileron", False)
+    rated = controllable_mask(core.dyn, wide, "tv,aileron", True)
     ax = axes[0, 1]
-    _draw(ax, sr, amp, colors="tab:gray", linewidths=2, linestyles="--")
-    _draw(ax, sr, rated, colors="k", linewidths=2)
-    ax.plot([], [], "--", color="tab:gray", label=f"amplitude limits only ({amp.mean():.0%})")
-    ax.plot([], [], "k-", label=f"with 50°/s rate limits ({rated.mean():.0%})")
-    ax.set_title("(b) effect of the rate limit, (β, r)")
+    _boundary(ax, core.dyn, wide, "tv,aileron", False, "amplitude limits only", color="tab:gray", lw=2, ls="--")
+    _boundary(ax, core.dyn, wide, "tv,aileron", True,
+              f"with 50°/s rate limits ({rated.sum() / amp.sum():.0%} of the area)", color="k", lw=2)
+    (b0, b1), (r0, r1) = sr.bounds
+    ax.plot([b0, b1, b1, b0, b0], [r0, r0, r1, r1, r0], ":", color="tab:blue", label="departure envelope")
+    ax.set_title("(b) effect of the rate limit, (β, r), wide slice")
+    rated = controllable_mask(core.dyn, sr, "tv,aileron", True)
     for ax, sl, ctrl, tag in ((axes[1, 0], sp, both, "(c)"), (axes[1, 1], sr, rated, "(d)")):
         for name, color in (("lqr-bryson", "tab:green"), ("lqr", "tab:blue"), ("place", "tab:orange")):
             att = attraction_mask(make_policy(name, core), core, sl)
@@ -118,7 +134,7 @@ def plot_fig10(path, alpha=40.0, model="unsteady", grid=41):
         _draw(ax, sl, ctrl, colors="k", linewidths=2)
         ax.plot([], [], "k-", label=f"controllable ({ctrl.mean():.0%})")
         ax.set_title(f"{tag} LQR vs pole placement, ({', '.join('β' if n == 'beta' else n for n in sl.names)})")
-    for ax, sl in zip(axes.flat, (sp, sr, sp, sr)):
+    for ax, sl in zip(axes.flat, (sp, wide, sp, sr)):
         _label(ax, sl)
         ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(f"Controllability and attraction regions, {model} model, α0 = {alpha:g}°")
