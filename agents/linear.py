@@ -145,7 +145,6 @@ class LinearPolicy:
         self.dt = u.dt
         self.n = self.dyn.n
         self.K = np.asarray(K, float)
-        self.input_idx = list(u.input_indices)
         self.u_scale = float(u.command_scale_rad)
         self.obs_layout = u.observation_names
         self._y = [self.obs_layout.index(s) for s in ("beta", "p", "r", "phi")]
@@ -173,7 +172,6 @@ class LinearPolicy:
         obs = np.asarray(observation, float)
         single = obs.ndim == 1
         obs = np.atleast_2d(obs)
-        N = obs.shape[0]
         y, d = obs[:, self._y], obs[:, self._d]
         if self._full is not None:
             xhat = obs[:, self._full]
@@ -189,13 +187,12 @@ class LinearPolicy:
         yd = np.hstack([d, y])
         if state is not None:
             self._xhat = np.atleast_2d(np.asarray(state, float)).copy()
-        fresh = self._xhat is None or self._xhat.shape[0] != N or self._last is None
+        fresh = self._xhat is None or self._xhat.shape[0] != N or (self._last is None and state is None)
         if fresh:
             self._xhat = np.zeros((N, self.n))
             self._xhat[:, :4] = y
-        else:
-            xhat = self._xhat @ self._PhiT + self._last @ self._G0T + yd @ self._G1T
-            self._xhat = xhat
+        elif self._last is not None:
+            self._xhat = self._xhat @ self._PhiT + self._last @ self._G0T + yd @ self._G1T
         if episode_start is not None and not fresh:
             es = np.asarray(episode_start, bool).reshape(-1)
             if es.any():
