@@ -58,20 +58,23 @@ def test_lp_without_rate_limits_reproduces_closed_form(ac, direction):
     assert lp <= closed * (1 + 1e-9)
 
 
-def test_lp_matches_support_function_for_two_unstable_modes(ac):
-    dyn = LateralDynamics(ac, "unsteady", 40.0)
-    sub, C, h = support_region(dyn.A, dyn.B, U)
-    if sub.dim != 2:
-        pytest.skip("needs two unstable eigenvalues")
-    lp = RateLimitedRegion(dyn.A, dyn.B, U, np.full(2, np.inf))
+def test_lp_matches_support_function_for_two_unstable_modes():
+    """Two unstable modes (a real pair and, separately, a complex pair): the boundary point the
+    LP finds along a ray must touch the support function of the closed form."""
     rng = np.random.default_rng(3)
-    for _ in range(5):
-        d = rng.normal(size=dyn.n)
-        s = lp.radius(d, cap=1e9)
-        z = sub.W.T @ d
-        # the boundary point s·z must touch the support function: max_c (cᵀ s z − h(c)) ≈ 0
-        gap = np.max(C @ (s * z) - h) / np.max(h)
-        assert abs(gap) < 2e-3
+    T = rng.normal(size=(4, 4))
+    for Lam in (np.diag([0.3, 0.1, -1.0, -2.0]),
+                np.array([[0.2, 0.5, 0, 0], [-0.5, 0.2, 0, 0], [0, 0, -1.0, 0], [0, 0, 0, -0.5]])):
+        A = T @ Lam @ np.linalg.inv(T)
+        B = rng.normal(size=(4, 2))
+        sub, C, h = support_region(A, B, U)
+        assert sub.dim == 2
+        lp = RateLimitedRegion(A, B, U, np.full(2, np.inf))
+        for _ in range(5):
+            d = rng.normal(size=4)
+            s = lp.radius(d, cap=1e9)
+            gap = np.max(C @ (s * (sub.W.T @ d)) - h) / np.max(h)
+            assert abs(gap) < 2e-3
 
 
 def test_rate_limits_only_shrink_the_region(ac):

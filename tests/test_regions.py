@@ -156,7 +156,8 @@ def test_regions_json_shape():
 def test_policies_work_through_sb3_evaluate_policy():
     import gymnasium as gym
     import highalpha_env  # noqa: F401
-    env = gym.make("HighAlphaLatDir-v0", alpha0=40.0)
+    from stable_baselines3.common.monitor import Monitor
+    env = Monitor(gym.make("HighAlphaLatDir-v0", alpha0=40.0))
     for pol in (LQRPolicy(env, weights="bryson"), PolePlacementPolicy(env)):
         mean, std = evaluate_policy(pol, env, n_eval_episodes=2, deterministic=True)
         assert np.isfinite(mean)
