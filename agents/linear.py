@@ -147,8 +147,8 @@ class LinearPolicy:
         self.K = np.asarray(K, float)
         self.u_scale = float(u.command_scale_rad)
         self.obs_layout = u.observation_names
-        self._y = [self.obs_layout.index(s) for s in ("beta", "p", "r", "phi")]
-        self._d = [self.obs_layout.index(s) for s in ("delta_t", "delta_a")]
+        self._y = _index(self.obs_layout, ("beta", "p", "r", "phi"))
+        self._d = _index(self.obs_layout, ("delta_t", "delta_a"))
         self._full = [self.obs_layout.index(s) for s in self.dyn.state_names] \
             if all(s in self.obs_layout for s in self.dyn.state_names) else None
         self.L = None if (L is None or self._full is not None) else np.asarray(L, float)
@@ -205,6 +205,12 @@ class LinearPolicy:
         """Forget the estimator state (the next call starts from the measured states)."""
         self._xhat = None
         self._last = None
+
+
+def _index(names, wanted):
+    """Positions of ``wanted`` in ``names``, as a slice when contiguous (a view, no copy)."""
+    idx = [names.index(s) for s in wanted]
+    return slice(idx[0], idx[-1] + 1) if idx == list(range(idx[0], idx[0] + len(idx))) else idx
 
 
 def env_core(env):
