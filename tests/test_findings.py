@@ -86,3 +86,13 @@ def k_effect(cases, alpha):
 def test_C5_k_effect_largest_at_40_deg(cases):
     e = {a: k_effect(cases, a) for a in ALPHAS}
     assert e[40.0] > e[30.0] and e[40.0] > e[35.0], e
+
+
+def test_section_III_directional_departure_parameter_predicts_the_divergence(cases):
+    """C_nβ,dyn = C_nβ − (I_z/I_x) C_lβ sin α (static derivatives) changes sign where the
+    eigenvalues start to diverge: positive at 20–30°, negative at 35–40°."""
+    from highalpha_env.analysis.criteria import criteria
+    for a in (20.0, 25.0, 30.0, 35.0, 40.0):
+        c = criteria(a, "unsteady")
+        diverges = eig(cases[a, None]).real.max() > 0
+        assert (c["Cn_beta_dyn"] < 0) == diverges, (a, c)
