@@ -93,6 +93,16 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
         raise ValueError(f"test-n = {test_n!r} must be an integer >= 1")
     core = make_core(model, alpha)
     sl = Slice.make(slice_, None, grid, core.state_names)
+    # policies are built first, so that a missing shipped policy fails before any flying
+    built = {}
+    for name in controllers:
+        label = controller_label(name)
+        try:
+            built[label] = build_controller(name, core, model, alpha)
+        except (ValueError, np.linalg.LinAlgError) as e:
+            if name not in CLASSICAL:
+                raise
+            built[label] = e
     t0 = time.perf_counter()
     ctrl = controllable_mask(core.dyn, sl, "tv,aileron", rate_limits=True)
     log(f"controllable region ({sl.grid}x{sl.grid}, rate limits on): {ctrl.mean():.3f} "
@@ -104,16 +114,6 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
            "test_set": {"n": int(test_n), "seed": int(test_seed), "distribution": "START", "start": START},
            "controllers": {}}
     masks = {}
-    # policies are built first, so that a missing shipped policy fails before any flying
-    built = {}
-    for name in controllers:
-        label = controller_label(name)
-        try:
-            built[label] = build_controller(name, core, model, alpha)
-        except (ValueError, np.linalg.LinAlgError) as e:
-            if name not in CLASSICAL:
-                raise
-            built[label] = e
     for label, pol in built.items():
         if isinstance(pol, Exception):
             out["controllers"][label] = {"error": str(pol)}

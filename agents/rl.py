@@ -65,47 +65,52 @@ TRAIN_START = {"p_wide": 0.5, "wide": {"beta_deg": 24.0, "p_dps": 60.0, "r_dps":
 _COMMON = {
     # --- observation (env side) ---------------------------------------------------------
     "n_stack": 4,        # samples in the frame history (1: no memory); pilot in the README
-    "stride": 1,         # control periods between stacked samples
+    "stride": 1,         # decisions between stacked samples
+    "features": "diff",  # "stack": the samples themselves; "diff": newest sample + rates of change
+    "action_repeat": 5,  # control periods per decision: the policy decides at 10 Hz, the env runs at 50 Hz
     # --- training task (env side) -------------------------------------------------------
-    "episode_s": 15.0,   # training episode length, s (eval flights are 30 s); truncation is bootstrapped
-    "reward_scale": 0.1,  # r_train = reward_scale · (−c + bonus·[in box]) per step, c the env's cost bracket
-    "success_bonus": 1.0,  # per step inside the RECOVERY box, in units of c (a state at its limit = 1)
+    "cost": "l1",        # "env": c = the env's quadratic bracket; "l1": c = Σ|x_i|/limit_i + 0.1 Σ|δ|/20°
+    "reward_scale": 0.1,  # r_train = reward_scale · (−c + bonus·[in box]) per control period
+    "success_bonus": 1.0,  # per control period inside the RECOVERY box, in units of c (a state at its limit = 1)
     # departure: −reward_scale · c_max / (1 − γ), the discounted cost of sitting at the limits for ever
+    "p_wide": 0.5,       # share of training starts from the wide box of TRAIN_START (the rest: START)
+    "episode_s": 15.0,   # training episode length, s (eval flights are 30 s); truncation is bootstrapped
     "net_arch": [64, 64],
 }
 
 #: Hyperparameters, one dict per algorithm. Keys of ``_COMMON`` configure the environment
-#: side (observation history, training task); ``n_envs`` the number of SB3 vectorised envs
-#: (``DummyVecEnv``); every other key goes to the SB3 constructor unchanged.
+#: side (observation history, decision rate, training task); ``n_envs`` the number of SB3
+#: vectorised envs (``DummyVecEnv``); every other key goes to the SB3 constructor unchanged.
+#: SB3's timesteps (``--steps``) count decisions: env control periods = steps · action_repeat.
 HYPERPARAMS = {
     "sac": {
         **_COMMON,
         "n_envs": 1,
         "learning_rate": 1e-3,
         "buffer_size": 300_000,
-        "learning_starts": 5_000,
+        "learning_starts": 5_000,  # decisions of uniform random actions first (wide exploration)
         "batch_size": 256,
-        "gamma": 0.99,
+        "gamma": 0.98,          # per decision (0.1 s): a 5 s horizon, 1.7 time constants of the unstable mode
         "tau": 0.01,
-        "train_freq": 8,        # env steps between updates ...
-        "gradient_steps": 4,    # ... and gradient steps per update: 0.5 per env step, ~4x faster than 1:1
+        "train_freq": 8,        # decisions between updates ...
+        "gradient_steps": 4,    # ... and gradient steps per update: 0.5 per decision, ~4x faster than 1:1
         "ent_coef": "auto",
     },
     "ppo": {
         **_COMMON,
         "n_envs": 8,
         "learning_rate": 3e-4,
-        "n_steps": 512,         # per env: 4096 transitions per update
+        "n_steps": 256,         # per env: 2048 decisions per update
         "batch_size": 256,
         "n_epochs": 10,
-        "gamma": 0.99,
+        "gamma": 0.98,
         "gae_lambda": 0.95,
         "clip_range": 0.2,
         "ent_coef": 0.0,
-        "log_std_init": -1.0,   # initial action std 0.37 (of the ±20° range)
+        "log_std_init": 0.0,    # initial action std 1 (of the ±20° range): explore the large deflections
     },
 }
-_ENV_KEYS = ("n_stack", "stride", "episode_s", "reward_scale", "success_bonus", "n_envs")
+_ENV_KEYS = ("n_stack", "stride", "features", "action_repeat", "cost", "p_wide", "episode_s", "reward_scale", "success_bonus", "n_envs")
 _POLICY_KEYS = ("net_arch", "log_std_init")
 
 #: Observation scale per observation name (SI/rad): the departure limits, the deflection limit,
@@ -114,6 +119,7 @@ _OBS_SCALE = {"beta": math.radians(DEPARTURE["beta_deg"]), "p": math.radians(DEP
               "r": math.radians(DEPARTURE["r_dps"]), "phi": math.radians(DEPARTURE["phi_deg"]),
               "delta_t": math.radians(20.0), "delta_a": math.radians(20.0)}
 _LAG_SCALE = 0.25
+_DEP_RAD = np.array([_OBS_SCALE[s] for s in ("beta", "p", "r", "phi")])
 _C_MAX = REWARD["departure_penalty"]  # the cost bracket's largest value inside the limits
 
 
@@ -134,15 +140,32 @@ class ObsProcessor:
         Number of samples in the feature vector (≥ 1), newest first.
     stride : int
         Control periods between the stacked samples (≥ 1).
+    features : {"stack", "diff"}
+        ``"stack"``: ``(z_t, z_{t−s}, z_{t−2s}, …)`` with z the scaled observation and s the
+        stride. ``"diff"``: ``(z_t, (z_t − z_{t−s})/(s dt), (z_{t−s} − z_{t−2s})/(s dt), …)``,
+        the same information with the rates of change (1/s) spelled out, so that the network
+        need not find differences of nearly equal inputs (the roll acceleration, which carries
+        the unmeasured vortex-lag moment, is a difference of 10⁻³ of the scaled p).
+    dt : float
+        Period between two samples of the history, s: the decision period (for ``"diff"``).
+    action_repeat : int
+        Control periods per decision of the policy that uses this processor (bookkeeping for
+        :class:`RLPolicy`: the history holds one sample per decision).
 
     Notes
     -----
-    Features are ``(obs_t, obs_{t−stride}, …)`` divided by :func:`obs_scale`, shape
-    ``(N, n_stack · obs_dim)``. At an episode start the history is filled with that first
-    observation (as if the aircraft had been there for a while: the lag states start at 0).
+    Features have shape ``(N, n_stack · obs_dim)``, newest first. At an episode start the
+    history is filled with that first observation (as if the aircraft had been there for a
+    while; rates 0).
     """
 
-    def __init__(self, observation_names, n_stack: int = 1, stride: int = 1):
+    def __init__(self, observation_names, n_stack: int = 1, stride: int = 1, features: str = "stack",
+                 dt: float = 0.02, action_repeat: int = 1):
+        if features not in ("stack", "diff"):
+            raise ValueError(f"features = {features!r}; allowed: 'stack', 'diff'")
+        if not (isinstance(action_repeat, (int, np.integer)) and action_repeat >= 1):
+            raise ValueError(f"action_repeat = {action_repeat!r} must be an integer >= 1")
+        self.mode, self.dt, self.action_repeat = features, float(dt), int(action_repeat)
         if not (isinstance(n_stack, (int, np.integer)) and n_stack >= 1):
             raise ValueError(f"n_stack = {n_stack!r} must be an integer >= 1")
         if not (isinstance(stride, (int, np.integer)) and stride >= 1):
@@ -165,14 +188,22 @@ class ObsProcessor:
         self.hist = np.repeat(z[:, None, :], self.length, axis=1)
         return self.features()
 
-    def push(self, obs: np.ndarray, episode_start=None) -> np.ndarray:
-        """Append ``obs`` (N, obs_dim); rows with ``episode_start`` restart. Returns the features."""
+    def push(self, obs: np.ndarray, episode_start=None, rows=None) -> np.ndarray:
+        """Append ``obs`` (N, obs_dim) to the rows selected by the bool mask ``rows`` (default all);
+        rows with ``episode_start`` restart. Returns the features of every row."""
         z = self._scaled(obs)
         if self.hist is None or self.hist.shape[0] != len(z):
             return self.reset(obs)
-        if self.length > 1:
-            self.hist[:, :-1] = self.hist[:, 1:]
-        self.hist[:, -1] = z
+        if rows is None:
+            if self.length > 1:
+                self.hist[:, :-1] = self.hist[:, 1:]
+            self.hist[:, -1] = z
+        elif np.any(rows):
+            h = self.hist[rows]
+            if self.length > 1:
+                h[:, :-1] = h[:, 1:]
+            h[:, -1] = z[rows]
+            self.hist[rows] = h
         if episode_start is not None:
             es = np.asarray(episode_start, dtype=bool).reshape(-1)
             if es.any():
@@ -180,7 +211,10 @@ class ObsProcessor:
         return self.features()
 
     def features(self) -> np.ndarray:
-        return self.hist[:, self._pick].reshape(len(self.hist), -1).astype(np.float32)
+        h = self.hist[:, self._pick]  # (N, n_stack, obs_dim), newest first
+        if self.mode == "diff" and self.n_stack > 1:
+            h = np.concatenate((h[:, :1], (h[:, :-1] - h[:, 1:]) / (self.stride * self.dt)), axis=1)
+        return h.reshape(len(h), -1).astype(np.float32)
 
     def _scaled(self, obs):
         z = np.asarray(obs, dtype=float)
@@ -191,14 +225,23 @@ class ObsProcessor:
 
     def config(self) -> dict:
         return {"observation_names": list(self.observation_names), "n_stack": self.n_stack,
-                "stride": self.stride, "obs_scale": self.scale.tolist()}
+                "stride": self.stride, "features": self.mode, "dt": self.dt, "action_repeat": self.action_repeat,
+                "obs_scale": self.scale.tolist()}
+
+    @classmethod
+    def from_config(cls, cfg: dict) -> "ObsProcessor":
+        """The processor of a :meth:`config` dict (as saved in a policy's JSON)."""
+        return cls(cfg["observation_names"], cfg["n_stack"], cfg["stride"], cfg.get("features", "stack"),
+                   cfg.get("dt", 0.02), cfg.get("action_repeat", 1))
 
 
 # ============================================================================ training env
-def sample_train_starts(rng: np.random.Generator, n_rows: int, state_names) -> np.ndarray:
-    """Start states for training (:data:`TRAIN_START`), (N, n) in SI/rad."""
+def sample_train_starts(rng: np.random.Generator, n_rows: int, state_names, p_wide=None) -> np.ndarray:
+    """Start states for training (:data:`TRAIN_START`; ``p_wide`` overrides its share of wide
+    starts), (N, n) in SI/rad."""
     x = sample_initial_states(rng, n_rows, state_names)
-    wide = rng.random(n_rows) < TRAIN_START["p_wide"]
+    p_wide = TRAIN_START["p_wide"] if p_wide is None else p_wide
+    wide = rng.random(n_rows) < p_wide
     if wide.any():
         w = TRAIN_START["wide"]
         half = np.radians([w["beta_deg"], w["p_dps"], w["r_dps"], w["phi_deg"]])
@@ -213,7 +256,10 @@ class TrainEnv(gym.Wrapper):
       slice box the other half);
     * observations through an :class:`ObsProcessor` (scaled, ``n_stack`` samples);
     * the training reward ``reward_scale · (−c + success_bonus · [in RECOVERY box])`` per step,
-      with c the env's cost bracket (recovered from the env reward: c = −(30 s/dt)·r), and at
+      with c the env's cost bracket (``cost="env"``, recovered from the env reward:
+      c = −(30 s/dt)·r) or its L1 form (``cost="l1"``: Σ|x_i|/limit_i over β, p, r, φ plus
+      0.1 Σ|δ|/20°, which keeps a gradient near the recovery box, where the quadratic one
+      vanishes: at β = 1° it is 0.04 against 0.0016), and at
       departure ``−reward_scale · c_max / (1 − gamma)``: the discounted value of sitting at
       the limits for ever, the discounted analogue of the env's own departure penalty.
 
@@ -229,14 +275,20 @@ class TrainEnv(gym.Wrapper):
         See :data:`HYPERPARAMS`.
     """
 
-    def __init__(self, model="unsteady", alpha0=40.0, gamma=0.99, n_stack=4, stride=1, episode_s=15.0,
-                 reward_scale=0.1, success_bonus=1.0, observe="measured"):
+    def __init__(self, model="unsteady", alpha0=40.0, gamma=0.99, n_stack=4, stride=1, features="stack",
+                 action_repeat=1, cost="env", p_wide=0.5, episode_s=15.0, reward_scale=0.1, success_bonus=1.0,
+                 observe="measured"):
+        if cost not in ("env", "l1"):
+            raise ValueError(f"cost = {cost!r}; allowed: 'env', 'l1'")
         import highalpha_env  # noqa: F401  (registers the env)
         env = gym.make("HighAlphaLatDir-v0", model=model, alpha0=alpha0, observe=observe,
                        max_episode_steps=round(episode_s / 0.02))
         super().__init__(env)
         u = env.unwrapped
-        self.proc = ObsProcessor(u.observation_names, n_stack, stride)
+        self.proc = ObsProcessor(u.observation_names, n_stack, stride, features, u.dt * action_repeat,
+                                 action_repeat)
+        self.repeat, self.cost, self.p_wide = int(action_repeat), cost, float(p_wide)
+        self._inv_lim = 1.0 / np.concatenate((_DEP_RAD, np.full(2, math.radians(20.0) / REWARD["control"])))
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.proc.feature_dim,), dtype=np.float32)
         self.k_cost = EPISODE_S / u.dt
         self.reward_scale, self.success_bonus = float(reward_scale), float(success_bonus)
@@ -246,19 +298,27 @@ class TrainEnv(gym.Wrapper):
         if seed is not None:
             super().reset(seed=seed)  # seed the env's generator, then draw our own start
         if options is None or "x0" not in options:
-            x0 = sample_train_starts(self.env.unwrapped.np_random, 1, self.env.unwrapped.state_names)[0]
+            x0 = sample_train_starts(self.env.unwrapped.np_random, 1, self.env.unwrapped.state_names,
+                                     self.p_wide)[0]
             options = {**(options or {}), "x0": x0}
         obs, info = self.env.reset(options=options)
         return self.proc.reset(obs[None])[0], info
 
     def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        if terminated:
-            r = -self.penalty
-        else:
-            c = -self.k_cost * reward
+        r = 0.0
+        for _ in range(self.repeat):  # one decision: the action held for action_repeat control periods
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            if terminated:
+                r -= self.penalty
+                break
+            if self.cost == "env":
+                c = -self.k_cost * reward
+            else:
+                c = float(np.abs(np.concatenate((info["state"][:4], np.radians(info["actuators_deg"])))) @ self._inv_lim)
             box = bool(in_recovery_box(info["state"][None])[0])
-            r = self.reward_scale * (-c + self.success_bonus * box)
+            r += self.reward_scale * (-c + self.success_bonus * box)
+            if truncated:
+                break
         return self.proc.push(obs[None])[0], r, terminated, truncated, info
 
 
@@ -278,6 +338,7 @@ class RLPolicy:
 
     def __init__(self, model, processor: ObsProcessor, name: str = "rl", meta: dict | None = None):
         self.model, self.proc, self.name, self.meta = model, processor, name, meta or {}
+        self._count = self._last = None
         self.act_dim = int(np.prod(model.action_space.shape))
         if model.observation_space.shape != (processor.feature_dim,):
             raise ValueError(f"the model expects observations of shape {model.observation_space.shape}, "
@@ -290,7 +351,8 @@ class RLPolicy:
         Parameters
         ----------
         observation : array (obs_dim,) or (N, obs_dim)
-            The env's physical observation(s), in ``processor.observation_names`` order.
+            The env's physical observation(s), in ``processor.observation_names`` order, one
+            call per control period.
         state : ignored
             The history is kept inside (per row); ``None`` is returned as the state.
         episode_start : (N,) bool array, optional
@@ -301,22 +363,41 @@ class RLPolicy:
         Returns
         -------
         action : float32 array (act_dim,) or (N, act_dim)
+            With ``action_repeat`` k > 1 a row decides at its restart and every k-th call
+            after it, and repeats its last action in between (as in training).
         state : None
         """
         import torch
-        obs = np.asarray(observation, dtype=float)
-        single = obs.ndim == 1
-        feats = self.proc.push(np.atleast_2d(obs), episode_start)
-        # the policy network directly (SB3's predict adds ~0.3 ms of checks per call); PPO's
-        # Gaussian mean is clipped to the action box as SB3's predict does, SAC's is tanh-squashed
-        with torch.no_grad():
-            act = self.model.policy._predict(torch.as_tensor(feats), deterministic=deterministic).numpy()
-        act = np.clip(act.astype(np.float32).reshape(len(feats), self.act_dim), -1.0, 1.0)
+        obs = np.atleast_2d(np.asarray(observation, dtype=float))
+        single = np.ndim(observation) == 1
+        N, k = len(obs), self.proc.action_repeat
+        if self.proc.hist is None or self.proc.hist.shape[0] != N or self._count is None:
+            self.proc.reset(obs)
+            self._count = np.zeros(N, dtype=np.int64)
+            self._last = np.zeros((N, self.act_dim), dtype=np.float32)
+            decide = np.ones(N, dtype=bool)
+        else:
+            es = np.zeros(N, bool) if episode_start is None else np.asarray(episode_start, bool).reshape(-1)
+            self._count[es] = 0
+            decide = self._count % k == 0
+            self.proc.push(obs, es, rows=None if decide.all() else decide)
+        if decide.any():
+            feats = self.proc.features()
+            if not decide.all():
+                feats = feats[decide]
+            # the policy network directly (SB3's predict adds ~0.3 ms of checks per call); PPO's
+            # Gaussian mean is clipped to the action box as SB3's predict does, SAC's is tanh-squashed
+            with torch.no_grad():
+                act = self.model.policy._predict(torch.as_tensor(feats), deterministic=deterministic).numpy()
+            self._last[decide] = np.clip(act.astype(np.float32).reshape(len(feats), self.act_dim), -1.0, 1.0)
+        self._count += 1
+        act = self._last.copy()
         return (act[0] if single else act), None
 
     def reset(self):
         """Forget every row's history (the next call restarts all rows)."""
         self.proc.hist = None
+        self._count = None
 
 
 def _sb3_class(algo: str):
@@ -366,7 +447,7 @@ def load_policy(path, meta_path=None, observation_names=None, name=None) -> RLPo
     if model is None:
         raise ValueError(f"{path} is not a loadable SAC or PPO model ({'; '.join(errors)})")
     if pol is not None:
-        proc = ObsProcessor(pol["observation_names"], pol["n_stack"], pol["stride"])
+        proc = ObsProcessor.from_config(pol)
         if not np.allclose(proc.scale, pol["obs_scale"]):
             raise ValueError(f"{meta_path}: obs_scale {pol['obs_scale']} differs from this version's "
                              f"{proc.scale.tolist()}")
@@ -493,7 +574,7 @@ def _make_callback(core, out: Path, eval_freq: int, proc_cfg: dict, algo: str, v
                 self.evaluate()
 
         def evaluate(self):
-            proc = ObsProcessor(proc_cfg["observation_names"], proc_cfg["n_stack"], proc_cfg["stride"])
+            proc = ObsProcessor.from_config(proc_cfg)
             figs = evaluate_on_eval_set(RLPolicy(self.model, proc), core)
             a = figs["all"]
             key = (a["success_rate"], -(a["mean_recovery_s"] or 1e9))
@@ -607,7 +688,7 @@ def train(algo: str, model: str = "unsteady", alpha0: float = 40.0, steps: int =
     name = f"{algo}_{model}_a{alpha0:g}"
     best_zip = out / f"{name}.zip"
     (out / "best.zip").replace(best_zip)
-    proc = ObsProcessor(proc_cfg["observation_names"], proc_cfg["n_stack"], proc_cfg["stride"])
+    proc = ObsProcessor.from_config(proc_cfg)
     best = RLPolicy(_sb3_class(algo).load(best_zip, device="cpu"), proc, name)
     meta = {
         "algo": algo, "model": model, "alpha0": float(alpha0), "inputs": "tv,aileron", "observe": observe,

@@ -35,6 +35,18 @@ def test_processor_stacks_newest_first_with_stride_and_restarts_rows():
     assert np.allclose(f[1], 6)  # restarted row: history filled with its first observation
 
 
+def test_diff_features_are_rates_of_change():
+    proc = ObsProcessor(NAMES, n_stack=3, stride=1, features="diff", dt=0.02)
+    s = obs_scale(NAMES)
+    proc.reset(np.zeros((1, 6)))
+    for k in range(1, 4):  # z = 0.01 k: rate 0.5 1/s; then a jump to 0.1
+        f = proc.push(np.full((1, 6), 0.01 * k) * s)
+    assert np.allclose(f.reshape(3, 6), [[0.03] * 6, [0.5] * 6, [0.5] * 6])
+    f = proc.push(np.full((1, 6), 0.1) * s)
+    assert np.allclose(f.reshape(3, 6), [[0.1] * 6, [3.5] * 6, [0.5] * 6])
+    assert ObsProcessor.from_config(proc.config()).config() == proc.config()
+
+
 def test_processor_rejects_bad_shapes_and_settings():
     proc = ObsProcessor(NAMES, 2)
     with pytest.raises(ValueError, match=r"shape \(N, 6\)"):
@@ -43,6 +55,8 @@ def test_processor_rejects_bad_shapes_and_settings():
         ObsProcessor(NAMES, 0)
     with pytest.raises(ValueError, match="stride"):
         ObsProcessor(NAMES, 2, stride=0)
+    with pytest.raises(ValueError, match="features"):
+        ObsProcessor(NAMES, 2, features="delta")
 
 
 def test_hyperparameter_overrides_are_checked():

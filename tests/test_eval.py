@@ -1,0 +1,106 @@
+"""eval.py: the comparison of every controller on the same initial conditions."""
+
+import json
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import eval as ev  # noqa: E402  (the script at the repository root)
+
+CONTROLLERS = ("lqr", "place", "sac", "ppo")
+
+
+def run(*args, timeout=300):
+    return subprocess.run([sys.executable, "eval.py", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """eval.py on its default controllers, a 7 x 7 grid and 10 test starts, with a recording."""
+    d = tmp_path_factory.mktemp("eval")
+    r = run("--grid", "7", "--test-n", "10", "--json", str(d / "e.json"), "--rerun", str(d / "e.rrd"))
+    assert r.returncode == 0, r.stderr
+    return d, r.stdout
+
+
+def test_json_has_the_documented_shape(tiny):
+    d, _ = tiny
+    out = json.loads((d / "e.json").read_text())
+    assert out["alpha"] == 40.0 and out["model"] == "unsteady" and out["grid"] == 7
+    assert 0.0 <= out["controllable_fraction"] <= 1.0
+    assert list(out["controllers"]) == list(CONTROLLERS)
+    for name, c in out["controllers"].items():
+        if "error" in c:  # only a classical design may be impossible on a model (e.g. place)
+            assert name in ("lqr", "place") and c["error"]
+            continue
+        assert {"attraction_fraction", "success_rate", "mean_recovery_s", "rms_deflection_deg", "travel_deg",
+                "departure_rate", "attracted_outside_controllable"} <= set(c)
+        assert 0.0 <= c["attraction_fraction"] <= 1.0 and 0.0 <= c["success_rate"] <= 1.0
+        assert c["mean_recovery_s"] is None or 0.0 <= c["mean_recovery_s"] <= 30.0
+        # the open-loop controllable region bounds every controller on a linear model
+        assert c["attracted_outside_controllable"] == 0
+    assert out["test_set"] == {**out["test_set"], "n": 10, "seed": 2026}
+
+
+def test_png_and_table(tiny):
+    d, stdout = tiny
+    png = (d / "e.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    for name in CONTROLLERS:
+        assert any(line.startswith(name) for line in stdout.splitlines())
+    assert "controllable fraction" in stdout
+
+
+def test_rerun_has_one_rollout_per_controller_from_one_start(tiny):
+    from rerun.chunk import RrdReader
+    d, _ = tiny
+    out = json.loads((d / "e.json").read_text())
+    ok = [n for n in CONTROLLERS if "error" not in out["controllers"][n]]
+    beta0 = defaultdict(list)
+    for chunk in RrdReader(d / "e.rrd").stream().to_chunks():
+        if chunk.entity_path.startswith("/beta_deg/ep") and not chunk.is_static:
+            rb = chunk.to_record_batch()
+            col = [c for c in rb.schema.names if c.endswith("scalars")][0]
+            beta0[chunk.entity_path].append(rb.column(col).to_pylist()[0])
+    assert sorted(beta0) == [f"/beta_deg/ep{i:05d}" for i in range(len(ok))]
+    starts = [np.ravel(v[0])[0] for v in beta0.values()]
+    assert np.allclose(starts, starts[0]) and abs(starts[0] - out["rerun"]["start_deg"]["beta"]) < 1e-9
+    assert len(out["rerun"]["episodes"]) == len(ok)
+
+
+def test_same_initial_conditions_for_every_controller(tiny):
+    """A controller evaluated alone sees the same grid and test set as in the full comparison."""
+    d, _ = tiny
+    full = json.loads((d / "e.json").read_text())["controllers"]["sac"]
+    alone = ev.evaluate(controllers=["sac"], grid=7, test_n=10, log=lambda *a: None)["controllers"]["sac"]
+    for k in ("attraction_fraction", "success_rate", "mean_recovery_s", "travel_deg"):
+        assert alone[k] == full[k]
+
+
+def test_cli_errors(tmp_path):
+    r = run("--controllers", "lqr,ddpg")
+    assert r.returncode == 2 and "unknown controller 'ddpg'" in r.stderr
+    r = run("--controllers", f"lqr,{tmp_path / 'none.zip'}")
+    assert r.returncode == 2 and "no such file" in r.stderr
+    r = run("--model", "derivative", "--controllers", "sac", "--grid", "3")
+    assert r.returncode == 2 and "no shipped sac policy for the derivative model" in r.stderr
+    r = run("--controllers", "lqr", "--hard", "gamma=3", "--rerun", str(tmp_path / "x.rrd"))
+    assert r.returncode == 2 and "--hard" in r.stderr
+
+
+def test_hard_point_is_where_controllers_differ():
+    from highalpha_env.analysis.regions import Slice
+    sl = Slice.make("beta,p", None, 5)
+    m = np.zeros(25, bool)
+    m[12] = True  # the origin: everyone
+    a, b = m.copy(), m.copy()
+    b[13] = b[14] = True  # one controller also brings (12.5, 0) and (25, 0) home
+    pt, i = ev.pick_hard_point(sl, np.ones(25, bool), {"a": a, "b": b})
+    assert i == 14 and pt == {"beta": 25.0, "p": 0.0}
