@@ -2,7 +2,8 @@
 
 The paper's limits (section IV.B.1): |δ| ≤ 20°, |δ̇| ≤ 50°/s for both inputs. Every
 controller (LQR, pole placement, RL agents, region maps) commands through :meth:`Actuators.step`,
-so they all face the same saturation.
+so they all face the same saturation (the env calls its rate-limit part :meth:`Actuators.ramp`
+directly: its commands are inside ±δ_max by construction).
 
 The actuator is a rate limiter sampled at the control period dt: over one period the applied
 deflection moves in a straight line from δ_k toward the (amplitude-limited) command, by at
@@ -41,6 +42,10 @@ class Actuators:
         rate = aircraft.deflection_rate_max_dps if rate_limits else math.inf
         return cls.from_degrees(aircraft.deflection_max_deg, rate)
 
+    def __post_init__(self):
+        # -δ_max, cached: the frozen limits never change (not a field: repr and == are unaffected)
+        object.__setattr__(self, "_neg_max", -self.max_rad)
+
     def step(self, delta: np.ndarray, command: np.ndarray, dt: float) -> np.ndarray:
         """Applied deflection after one control period.
 
@@ -58,8 +63,33 @@ class Actuators:
         (N, 2) array
             Applied deflections at the end of the period, rad.
         """
-        target = np.clip(command, -self.max_rad, self.max_rad)
-        step = self.rate_rad_s * dt
-        new = delta + np.clip(target - delta, -step, step)
-        # the sum can round one ulp past the limit; keep the bound exact
-        return np.clip(new, -self.max_rad, self.max_rad, out=new)
+        target = np.minimum(np.maximum(command, self._neg_max), self.max_rad)
+        return self.ramp(delta, target, self.rate_rad_s * dt)
+
+    def ramp(self, delta: np.ndarray, target: np.ndarray, max_step, out: np.ndarray | None = None) -> np.ndarray:
+        """The rate limit alone: move from ``delta`` toward ``target`` by at most ``max_step``.
+
+        This is :meth:`step` for a command already inside ±δ_max (``step`` saturates the
+        command and calls it), with the largest move per period ``max_step`` = rate·dt
+        precomputed; :class:`~highalpha_env.env.BatchedLatDir` calls it because its commands
+        are inside the limits by construction (|action| ≤ 1).
+
+        The result is the target clipped to [δ − max_step, δ + max_step]: the target itself
+        when it is within reach (exactly, with no rounding), else δ ± max_step. With δ and
+        the target inside ±δ_max the result is inside ±δ_max too (it lies between them), so
+        no final amplitude clip is needed.
+
+        Parameters
+        ----------
+        delta, target : (N, 2) arrays, rad, inside ±δ_max
+        max_step : float or (2,) array
+            rate·dt, rad (inf without a rate limit).
+        out : (N, 2) array, optional
+            Where to write the result (may be a view).
+
+        Returns
+        -------
+        (N, 2) array
+        """
+        new = np.maximum(target, delta - max_step, out=out)
+        return np.minimum(new, delta + max_step, out=new)

@@ -88,6 +88,14 @@ class NonlinearLag:
     k2: float
     k3: float
 
+    def __post_init__(self):
+        # constants of tau() and the terms of rate_hat() that are present: the same numbers in
+        # fewer NumPy calls (not fields: ==, repr and replace() are unaffected)
+        for name, value in (("_dpsi", self.psi2 - self.psi1), ("_dtau", self.tau_ratio - 1.0),
+                            ("_has_k0", bool(np.any(self.k0 != 0.0))), ("_has_k2", bool(np.any(self.k2 != 0.0))),
+                            ("_has_k3", bool(np.any(self.k3 != 0.0)))):
+            object.__setattr__(self, name, value)
+
     def static_delta(self, beta):
         """C_st − C_att: vortex contribution to the static curve, for β in rad."""
         return self.beta_d * beta * (1.0 + self.cubic * beta * beta)
@@ -99,13 +107,25 @@ class NonlinearLag:
         s³(10 − 15s + 6s²) joins them with continuous first and second derivatives, so the
         right-hand side stays smooth enough for RK4 to keep its fourth order.
         """
-        s = np.clip((np.abs(beta) - self.psi1) / (self.psi2 - self.psi1), 0.0, 1.0)
-        return self.tau1 * (1.0 + (self.tau_ratio - 1.0) * s * s * s * (10.0 + s * (6.0 * s - 15.0)))
+        s = np.maximum((np.abs(beta) - self.psi1) / self._dpsi, 0.0)
+        s = np.minimum(s, 1.0)  # s in [0, 1]; np.clip's wrapper alone costs more than both
+        return self.tau1 * (1.0 + self._dtau * s * s * s * (10.0 + s * (6.0 * s - 15.0)))
 
     def rate_hat(self, beta, Cd):
-        """dC_d/dt̂ of eq. (6)."""
+        """dC_d/dt̂ of eq. (6).
+
+        k0 + ΔC/τ + k2 ΔC² + k3 ΔC³, summed in that order; a term whose coefficient is 0 is
+        left out (adding it would add exactly zero).
+        """
         dC = self.static_delta(beta) - Cd
-        return self.k0 + dC / self.tau(beta) + self.k2 * dC * dC + self.k3 * dC * dC * dC
+        r = dC / self.tau(beta)
+        if self._has_k0:
+            r = self.k0 + r
+        if self._has_k2:
+            r = r + self.k2 * dC * dC
+        if self._has_k3:
+            r = r + self.k3 * dC * dC * dC
+        return r
 
 
 class AeroModel:

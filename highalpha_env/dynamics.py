@@ -15,6 +15,7 @@ States are ``(beta, p, r, phi, <lag states>)`` in rad, rad/s and dimensionless; 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -88,6 +89,38 @@ def _check_finite(name: str, v: np.ndarray):
                              f"{v[tuple(bad)]}")
 
 
+def _stacked_lags(lags):
+    """The nonlinear lags as one instance of their class whose numeric fields are (L, 1) arrays.
+
+    :class:`~highalpha_env.aero.NonlinearLag` is written in elementwise NumPy, so an instance
+    holding every lag's parameters as (L, 1) arrays evaluates all L lags in one call, with β
+    of shape (1, N) and the lag states C_d of shape (L, N): the same operations in the same
+    order as one call per lag, hence the same numbers, in ~L times fewer NumPy calls (what a
+    small batch, the env with N = 1, pays for). Lag-major, so that NumPy's inner loops run
+    over the N rows. The lag physics stays where it is defined. Checked on a probe; ``None``
+    (keep one call per lag) if the class does not broadcast that way or there is one lag.
+    """
+    cls = type(lags[0]) if lags else None
+    if len(lags) < 2 or not dataclasses.is_dataclass(cls) or any(type(g) is not cls for g in lags):
+        return None
+    try:
+        kw = {}
+        for f in dataclasses.fields(cls):
+            v = [getattr(g, f.name) for g in lags]
+            if all(isinstance(e, (int, float)) and not isinstance(e, bool) for e in v):
+                kw[f.name] = np.array(v, dtype=float)[:, None]
+            else:
+                kw[f.name] = v[0] if all(e == v[0] for e in v) else tuple(v)
+        stacked = cls(**kw)
+        beta = np.linspace(-1.2, 1.2, 97)  # beyond any table, to cover every branch
+        cd = np.cos(np.arange(97.0 * len(lags))).reshape(len(lags), 97) * 0.3
+        got = np.asarray(stacked.rate_hat(beta[None, :], cd))
+        want = np.array([g.rate_hat(beta, cd[j]) for j, g in enumerate(lags)])
+    except Exception:  # any field or method that does not broadcast
+        return None
+    return stacked if got.shape == want.shape and np.array_equal(got, want) else None
+
+
 class LateralDynamics:
     """The lateral/directional motion of an aircraft at one trim α0 with one aerodynamic model.
 
@@ -142,6 +175,8 @@ class LateralDynamics:
         self.A, self.B = A, B
         self._hat = hat
         self._nl = aero.nonlinear_lags(self.alpha_deg) if aero.is_nonlinear else ()
+        self._nl_stacked = _stacked_lags(self._nl)
+        self._lag_cols = slice(4, 4 + len(self._nl))  # the states the nonlinear lags drive
         self._beta_max = aero.beta_max()
 
     # ------------------------------------------------------------------ linear views
@@ -187,15 +222,30 @@ class LateralDynamics:
     def _rhs(self, x, u):
         dx = x @ self.A.T + u @ self.B.T
         if self._nl:
-            beta = x[:, 0]
-            if np.abs(beta).max() > self._beta_max:
-                i = int(np.argmax(np.abs(beta)))
-                raise SideslipRangeError(
-                    f"beta = {math.degrees(beta[i]):.2f} deg (row {i}) is outside the nonlinear "
-                    f"model's static tables (|beta| <= {math.degrees(self._beta_max):g} deg)")
-            for j, g in enumerate(self._nl, start=4):
-                dx[:, j] = g.rate_hat(beta, x[:, j]) / self._hat
+            self._check_beta(x[:, 0])
+            cols = self._lag_cols
+            self._lag_rates(x[:, 0], x[:, cols], out=dx[:, cols])
         return dx
+
+    def _check_beta(self, beta):
+        """Raise :class:`SideslipRangeError` if a sideslip of the batch ``beta`` (N,) is outside the tables."""
+        ab = np.abs(beta)
+        if ab.max(initial=0.0) > self._beta_max:  # initial: an empty batch is inside
+            i = int(np.argmax(ab))
+            raise SideslipRangeError(
+                f"beta = {math.degrees(beta[i]):.2f} deg (row {i}) is outside the nonlinear "
+                f"model's static tables (|beta| <= {math.degrees(self._beta_max):g} deg)")
+
+    def _lag_rates(self, beta, cd, out):
+        """dC_d/dt (1/s) of the nonlinear lags, ``NonlinearLag.rate_hat / (b/2V)``, into ``out``.
+
+        ``beta`` (N,) sideslip, ``cd`` (N, L) the lag states, ``out`` (N, L) (views are fine).
+        """
+        if self._nl_stacked is not None:
+            return np.divide(self._nl_stacked.rate_hat(beta[None, :], cd.T), self._hat, out=out.T)
+        for j, g in enumerate(self._nl):
+            out[:, j] = g.rate_hat(beta, cd[:, j]) / self._hat
+        return out
 
     def aero_nonlinear_term(self, x: np.ndarray) -> np.ndarray:
         """f(x) of eq. (15): the nonlinear model's ẋ minus its linearisation (zero for linear models)."""
@@ -229,7 +279,18 @@ class Stepper:
     states one period later. Linear models use the exact discretisation
     (:meth:`LateralDynamics.discretize`); the nonlinear model one classical RK4 step with
     the input at its ramp value in each stage (dt = 0.02 s is > 20× below the fastest time
-    constant, ~0.5 s for the roll mode at 40°).
+    constant, ~0.5 s for the roll mode at 40°). Like :meth:`LateralDynamics.rhs`, a stage
+    whose sideslip lies outside the nonlinear model's tables raises
+    :class:`SideslipRangeError` (the state itself is checked before the step, the three
+    intermediate stages once after it: the message names the first offending stage's row).
+
+    How (for small batches, where each NumPy call costs ~0.5 µs whatever its size): the
+    work is done by :meth:`_advance` on one stacked array ``z = [x | u0 | u1]``. Linear:
+    one matrix product ``z @ [Φᵀ; Γ₀ᵀ; Γ₁ᵀ]`` (extended by an identity block that carries u1
+    along, so the caller gets ``[x1 | u1]``, the next step's ``[x | u0]``, from one call).
+    RK4: each stage is one product ``[x_s | u_s] @ [Aᵀ; Bᵀ]`` plus one evaluation of all
+    nonlinear lags at once (:func:`_stacked_lags`). The results equal the textbook formulas
+    up to the order of floating-point sums (a few ulp).
     """
 
     def __init__(self, dyn: LateralDynamics, dt: float):
@@ -237,17 +298,69 @@ class Stepper:
             raise ValueError(f"dt = {dt} s must be finite and > 0")
         self.dyn, self.dt = dyn, float(dt)
         self.nonlinear = bool(dyn._nl)
+        n = self._n = dyn.n
         if not self.nonlinear:
             Phi, G0_, G1 = dyn.discretize(dt)
-            self._PhiT, self._G0T, self._G1T = Phi.T.copy(), G0_.T.copy(), G1.T.copy()
+            M = np.zeros((n + 4, n + 2))  # [x | u0 | u1] @ M = [Φx + Γ0 u0 + Γ1 u1 | u1]
+            M[:n, :n], M[n:n + 2, :n], M[n + 2:, :n] = Phi.T, G0_.T, G1.T
+            M[n + 2:, n:] = np.eye(2)
+            self._M = M
+        else:
+            h = self.dt
+            self._ABt = np.concatenate((dyn.A.T, dyn.B.T))  # [x | u] @ _ABt = x Aᵀ + u Bᵀ
+            self._offsets = (0.5 * h, 0.5 * h, h)  # stage i + 1 at x + offset_i k_i
+            self._scratch = None  # (S, K, tmp) of the last batch size, reused (see _advance)
 
     def step(self, x: np.ndarray, u0: np.ndarray, u1: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        n = self._n
+        X = x.reshape(-1, n)
+        z = np.empty((len(X), n + 4), order="F")
+        z[:, :n], z[:, n:n + 2], z[:, n + 2:] = X, u0, u1
+        out = self._advance(z, np.empty((len(X), n + 2), order="F"))[:, :n]
+        return out if x.ndim == 2 else out.reshape(x.shape)
+
+    def _advance(self, z: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``[x1 | u1]`` into ``out`` (N, n + 2) from ``z = [x | u0 | u1]`` (N, n + 4); returns ``out``.
+
+        ``out`` may be a view (e.g. the first columns of the caller's next ``z``). Any memory
+        order works; column-major (Fortran) arrays are the fast ones for a big batch, because
+        then every block of columns (x, u0, u1) is contiguous and NumPy's inner loops run
+        over the rows, not over 2–6 columns at a time.
+        """
         if not self.nonlinear:
-            return x @ self._PhiT + u0 @ self._G0T + u1 @ self._G1T
-        f, h = self.dyn._rhs, self.dt
-        um = 0.5 * (u0 + u1)
-        k1 = f(x, u0)
-        k2 = f(x + 0.5 * h * k1, um)
-        k3 = f(x + 0.5 * h * k2, um)
-        k4 = f(x + h * k3, u1)
-        return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            return np.matmul(z, self._M, out=out)
+        dyn, n, N = self.dyn, self._n, len(z)
+        x, u0, u1 = z[:, :n], z[:, n:n + 2], z[:, n + 2:]
+        dyn._check_beta(z[:, 0])  # stage 1 is the state itself: nothing is evaluated outside the tables
+        if self._scratch is None or self._scratch[2].shape[0] != N:
+            # stage points S[i] = [x_s | u_s], stage derivatives K[i] = k_i, a temporary:
+            # column-major views (see above), kept between calls (nothing returned refers to
+            # them) so that a big batch does not fault in fresh pages every step; this makes a
+            # Stepper unsafe to share between threads
+            self._scratch = (np.empty((4, n + 2, N)).transpose(0, 2, 1), np.empty((4, n, N)).transpose(0, 2, 1),
+                             np.empty((n, N)).T)
+        S, K, tmp = self._scratch
+        S[0, :, :n], S[0, :, n:], S[3, :, n:] = x, u0, u1
+        um = np.add(u0, u1, out=S[1, :, n:])
+        um *= 0.5
+        S[2, :, n:] = um
+        cols = dyn._lag_cols
+        for i in range(4):
+            s, k = S[i], K[i]
+            np.matmul(s, self._ABt, out=k)  # the linear rows; the nonlinear lags' rows are replaced:
+            dyn._lag_rates(s[:, 0], s[:, cols], out=k[:, cols])
+            if i < 3:
+                np.add(x, np.multiply(k, self._offsets[i], out=tmp), out=S[i + 1, :, :n])
+        beta = S[1:, :, 0]
+        if np.abs(beta).max(initial=0.0) > dyn._beta_max:
+            for j in range(3):  # the first stage out of range, as a stage-by-stage check reports it
+                dyn._check_beta(beta[j])
+        acc = np.add(K[1], K[2], out=tmp)  # x1 = x + (h/6)(k1 + 2 k2 + 2 k3 + k4)
+        acc *= 2.0
+        acc += K[0]
+        acc += K[3]
+        acc *= self.dt / 6.0
+        np.add(x, acc, out=out[:, :n])
+        out[:, n:] = u1
+        return out

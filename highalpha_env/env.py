@@ -124,6 +124,9 @@ def in_recovery_box(x: np.ndarray) -> np.ndarray:
 # so its (N, 4) bytes view as (N, 1) uint32 — 2–3× faster than .any(axis=1) for large N.
 _ALL4 = np.frombuffer(np.ones(4, dtype=bool).tobytes(), dtype=np.uint32)[0]
 _REC4 = np.append(_REC, np.inf)  # bank is not part of the recovery box
+# both tests of one step in one comparison: |(β, p, r, φ)| > _LIMITS gives (N, 2, 4) booleans,
+# i.e. (N, 2) words: (departed, outside the recovery box)
+_LIMITS = np.stack((_DEP, _REC4))
 
 
 def _departed_abs(ax):  # ax: |(β, p, r, φ, ...)|, (N, ≥4)
@@ -218,9 +221,9 @@ class BatchedLatDir:
         The deflection limit δ_max (20°) in rad: command = action · command_scale_rad on each
         commanded input, 0 on the others.
     x : (N, n) array
-        Current true states after :meth:`reset`.
+        Current true states after :meth:`reset` (a view; each step makes a new array).
     delta : (N, 2) array
-        Current applied deflections (δ_t, δ_a), rad.
+        Current applied deflections (δ_t, δ_a), rad (likewise).
     done : (N,) bool array
         Rows that have departed (frozen: no longer integrated).
     t : float
@@ -281,7 +284,13 @@ class BatchedLatDir:
         self._hold = math.ceil(RECOVERY["hold_s"] / dt - 1e-9)  # samples the box must hold
         self._k_max = self.duration_s / dt - 1e-9
         self.rng = np.random.default_rng()
-        self.x = None
+        # step-code constants (see _advance)
+        self._max_move = self.actuators.rate_rad_s * dt  # rate limit per period, rad
+        if not np.all(self.command_scale_rad <= self.actuators.max_rad):  # |action| <= 1 stays inside
+            raise ValueError("the command scale exceeds the actuators' deflection limit")
+        self._scale = np.full(2, self.command_scale_rad) if self.act_dim == 2 else None
+        self._rd_cols = np.array([0, 1, 2, 3, self.n, self.n + 1])  # (β, p, r, φ, δ_t, δ_a) in _z
+        self._z = None  # (N, n + 4): [x | δ | scratch for the next δ] (see _advance)
 
     def _check_dt_for_tables(self):
         """Raise if one step from the departure limits could carry β outside the model's tables."""
@@ -404,22 +413,33 @@ class BatchedLatDir:
             raise ValueError(f"delta0 must be finite and within ±{np.degrees(self.actuators.max_rad[0]):g} deg")
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        self.x, self.delta, self.k = x, d, 0
+        n = self.n
+        self._z = z = np.zeros((len(x), n + 4), order="F")  # column-major: see Stepper._advance
+        z[:, :n], z[:, n:n + 2] = x, d
+        self.k = 0
         self.done = departed(x)
         self._any_done = bool(self.done.any())
-        # _entry: first sample of the current stay in the recovery box (k + 1 while outside)
-        self._entry = np.where(in_recovery_box(x), 0, 1)
-        return self._observe(x, d, np.concatenate((x[:, :4], d), axis=1))
+        # _entry_s: time (s) of the first sample of the current stay in the recovery box, inf outside
+        self._entry_s = np.where(in_recovery_box(x), 0.0, np.inf)
+        return self._observe(z, z.take(self._rd_cols, axis=1))
 
     @property
     def t(self) -> float:
         return self.k * self.dt
 
-    def _observe(self, x, d, rd):
-        """Observation from states x, deflections d and rd = (β, p, r, φ, δ_t, δ_a) (the measured one)."""
-        obs = np.concatenate((x, d), axis=1) if self.observe == "full" else rd
+    @property
+    def x(self):
+        return None if self._z is None else self._z[:, :self.n]
+
+    @property
+    def delta(self):
+        return None if self._z is None else self._z[:, self.n:self.n + 2]
+
+    def _observe(self, z, rd):
+        """Observation from ``z = [x | δ | ...]`` and ``rd`` = (β, p, r, φ, δ_t, δ_a), a fresh array."""
+        obs = z[:, :self.n + 2].copy() if self.observe == "full" else rd
         if self._noisy:
-            obs[:, :4] += self.rng.standard_normal((len(x), 4)) * self.noise_std
+            obs[:, :4] += self.rng.standard_normal((len(z), 4)) * self.noise_std
         return obs
 
     # ------------------------------------------------------------------ step
@@ -446,46 +466,75 @@ class BatchedLatDir:
             and commanded (δ_t, δ_a), deg; ``is_success`` (N,) bool and ``recovery_time_s``
             (N,) s (inf while not recovered), by the :data:`RECOVERY` criterion.
         """
+        obs, reward, dep, truncated, state, act_deg, cmd_deg, success, entry_s = self._advance(actions)
+        info = {"state": state, "actuators_deg": act_deg, "commands_deg": cmd_deg, "is_success": success,
+                "recovery_time_s": np.where(success, entry_s, np.inf)}
+        return obs, reward, dep, truncated, info
+
+    def _advance(self, actions):
+        """The step code, shared by :meth:`step` and :class:`HighAlphaLatDirEnv` (with N = 1).
+
+        Returns obs, reward, terminated, truncated, the info arrays state, actuators_deg,
+        commands_deg, is_success, and the start time (s) of the current stay in the recovery
+        box (``recovery_time_s`` where ``is_success``, inf elsewhere: each API builds its info
+        from it).
+
+        Built for small N, where each NumPy call costs ~0.5 µs whatever its size: the rows
+        live in one array ``_z = [x | δ | scratch]`` (N, n + 4; column-major, so that a big
+        batch stays fast too). The actuator writes the new deflection into the scratch
+        columns, so ``_z`` is then ``[x | δ0 | δ1]``, and one :meth:`Stepper._advance` call
+        writes ``[x1 | δ1]`` into the next step's array — a new one each step, never written
+        again, so the views ``x`` and ``delta`` stay valid. Departure and the recovery box
+        are one comparison, the recovery timer two ufuncs. Every returned array is new
+        (``state`` is a copy, as before).
+        """
         a = np.asarray(actions, dtype=float)
-        if a.shape != (len(self.x), self.act_dim):
-            raise ValueError(f"actions must have shape ({len(self.x)}, {self.act_dim}) {self.input_names}, "
+        z = self._z
+        N, n = len(z), self.n
+        if a.shape != (N, self.act_dim):
+            raise ValueError(f"actions must have shape ({N}, {self.act_dim}) {self.input_names}, "
                              f"got {a.shape}")
-        if not np.abs(a).max(initial=0.0) <= 1.0:  # also false for NaN
+        if not np.maximum.reduce(np.abs(a), axis=None, initial=0.0) <= 1.0:  # also false for NaN
             self._bad_action(a)
-        cmd = a @ self._a2c
-        d0, done0, any_done0 = self.delta, self.done, self._any_done
-        d = self.actuators.step(d0, cmd, self.dt)
+        # the command (inside ±δ_max), column-major like z
+        cmd = np.multiply(a, self._scale, order="F") if self._scale is not None else np.asfortranarray(a @ self._a2c)
+        done0, any_done0 = self.done, self._any_done
+        z1 = np.empty((N, n + 4), order="F")
+        nxt = z1[:, :n + 2]  # [x1 | δ1]
+        # the new deflection into z's scratch: z = [x | δ0 | δ1], the stepper's input
+        d1 = self.actuators.ramp(z[:, n:n + 2], cmd, self._max_move, out=z[:, n + 2:])
         if any_done0:  # freeze departed rows: integrate only the live ones
             live = ~done0
-            d[done0] = d0[done0]
-            x = self.x.copy()
+            z[done0, n + 2:] = z[done0, n:n + 2]
+            nxt[:, :n], nxt[:, n:] = z[:, :n], z[:, n + 2:]
             if live.any():
-                x[live] = self.stepper.step(x[live], d0[live], d[live])
+                zl = z[live]
+                nxt[live] = self.stepper._advance(zl, np.empty((len(zl), n + 2)))
         else:
-            x = self.stepper.step(self.x, d0, d)
-        self.x, self.delta = x, d
+            self.stepper._advance(z, nxt)
         self.k = k = self.k + 1
 
-        rd = np.concatenate((x[:, :4], d), axis=1)  # (β, p, r, φ, δ_t, δ_a)
+        rd = z1.take(self._rd_cols, axis=1)  # (β, p, r, φ, δ_t, δ_a), fresh
         ard = np.abs(rd)
         reward = (ard * ard) @ self._neg_cost
-        dep = _departed_abs(ard)
-        entry = np.where(_in_box_abs(ard), self._entry, k + 1)
+        flags = (ard[:, None, :4] > _LIMITS).view(np.uint32)[:, :, 0] != 0  # (N, 2), see _LIMITS
+        dep, outside = flags[:, 0], flags[:, 1]
+        entry = np.minimum(self._entry_s, k * self.dt)  # a stay in the box began at its first sample
+        np.putmask(entry, outside, np.inf)
         if any_done0:
             reward[done0] = 0.0
-            entry[done0] = self._entry[done0]
-        self._any_done = any_dep = any_done0 or bool(dep.any())
+            entry[done0] = self._entry_s[done0]
+        self._any_done = any_dep = any_done0 or np.count_nonzero(dep) > 0
         if any_dep:
             reward -= REWARD["departure_penalty"] * (dep & ~done0)
-            dep |= done0
-        self.done, self._entry = dep, entry
-        success = entry <= k - self._hold
+            dep = dep | done0
+        success = entry <= (k - self._hold) * self.dt  # held for _hold samples (inf: outside)
         if any_dep:
             success &= ~dep
-        info = {"state": x.copy(), "actuators_deg": np.degrees(d), "commands_deg": np.degrees(cmd),
-                "is_success": success, "recovery_time_s": np.where(success, entry * self.dt, np.inf)}
-        truncated = ~dep if k >= self._k_max else np.zeros(len(x), dtype=bool)
-        return self._observe(x, d, rd), reward, dep, truncated, info
+        self._z, self.done, self._entry_s = z1, dep, entry
+        truncated = ~dep if k >= self._k_max else np.zeros(N, dtype=bool)
+        return (self._observe(z1, rd), reward, dep, truncated, z1[:, :n].copy(), np.degrees(d1),
+                np.degrees(cmd), success, entry)
 
 
 class HighAlphaLatDirEnv(gym.Env):
@@ -627,11 +676,12 @@ class HighAlphaLatDirEnv(gym.Env):
                         "commands_deg": d.copy(), "is_success": False, "recovery_time_s": math.inf}
 
     def step(self, action):
-        a = np.asarray(action, dtype=float)
+        a = np.asarray(action)  # converted to float once, in the core
         if a.shape != self._act_shape:
             raise ValueError(f"action must have shape {self._act_shape} {self.input_names}, got {a.shape}")
-        obs, reward, term, _, info = self.core.step(a[None])
-        return obs[0], float(reward[0]), bool(term[0]), False, {
-            "state": info["state"][0], "state_names": self.state_names,
-            "actuators_deg": info["actuators_deg"][0], "commands_deg": info["commands_deg"][0],
-            "is_success": bool(info["is_success"][0]), "recovery_time_s": float(info["recovery_time_s"][0])}
+        obs, reward, term, _, state, act_deg, cmd_deg, success, entry_s = self.core._advance(a[None])
+        ok = success.item(0)
+        # the arrays are fresh from this step and never written again: rows (views) are safe
+        return obs[0], reward.item(0), term.item(0), False, {
+            "state": state[0], "state_names": self.state_names, "actuators_deg": act_deg[0],
+            "commands_deg": cmd_deg[0], "is_success": ok, "recovery_time_s": entry_s.item(0) if ok else math.inf}
