@@ -67,7 +67,7 @@ def _directions(dim: int, count: int) -> np.ndarray:
     if dim == 2:
         th = np.linspace(0, 2 * np.pi, count, endpoint=False)
         return np.stack([np.cos(th), np.sin(th)], axis=1)
-    # Fibonacci sphere for higher dimensions, projected to the first three then normalised
+    # higher dimensions: many random unit directions (a membership test, not a boundary trace)
     g = np.random.default_rng(0).normal(size=(count * 4, dim))
     return g / np.linalg.norm(g, axis=1, keepdims=True)
 
