@@ -1,10 +1,11 @@
 """Compare the stabilisers of HighAlphaLatDir on the same initial conditions (the project's main job).
 
-    python eval.py [--alpha 40] [--model unsteady] [--controllers lqr,place,sac,ppo[,PATH.zip]]
+    python eval.py [--alpha 40] [--model unsteady] [--controllers lqr,lqr-bryson,place,sac,ppo[,PATH.zip]]
                    [--grid 41] [--slice beta,p] [--test-n 200] [--test-seed 2026]
                    [--json OUT.json] [--plot OUT.png] [--rerun OUT.rrd] [--hard beta=DEG,p=DPS]
 
-For one α0 and aerodynamic model, every controller (``lqr``: minimum-energy LQR + Kalman
+For one α0 and aerodynamic model, every controller (``lqr``: the paper's minimum-energy LQR +
+Kalman estimator, ``lqr-bryson``: LQR with Bryson's weights on the departure limits + the same
 estimator, ``place``: the paper's pole placement + the same estimator, ``sac`` and ``ppo``:
 the shipped policies in ``agents/pretrained/``, or any SB3 zip by path) flies
 
@@ -33,14 +34,14 @@ from pathlib import Path
 
 import numpy as np
 
-CLASSICAL = ("lqr", "place")
+CLASSICAL = ("lqr", "lqr-bryson", "place")
 SHIPPED = ("sac", "ppo")
-DEFAULT_CONTROLLERS = "lqr,place,sac,ppo"
-COLORS = {"lqr": "tab:blue", "place": "tab:orange", "sac": "tab:green", "ppo": "tab:red"}
+DEFAULT_CONTROLLERS = "lqr,lqr-bryson,place,sac,ppo"
+COLORS = {"lqr": "tab:blue", "lqr-bryson": "tab:cyan", "place": "tab:orange", "sac": "tab:green", "ppo": "tab:red"}
 
 
 def build_controller(name: str, core, model: str, alpha: float):
-    """A policy with SB3 ``predict`` by name (``lqr``, ``place``, ``sac``, ``ppo``) or zip path."""
+    """A policy with SB3 ``predict`` by name (``lqr``, ``lqr-bryson``, ``place``, ``sac``, ``ppo``) or zip path."""
     from agents.rl import load_policy, pretrained_path
     from highalpha_env.analysis.regions_cli import make_policy
     if name in CLASSICAL:
@@ -197,8 +198,9 @@ def plot(path, out, sl, ctrl, masks):
            alpha=0.45, hatch="//")
     bx.axhline(out["controllable_fraction"], color="k", lw=1.5, ls="--", label="controllable fraction")
     bx.set_xticks(x, names)
-    bx.set_ylim(0, 1.05)
-    bx.legend(fontsize=8, loc="upper left")
+    bx.set_ylim(0, 1.3)
+    bx.set_yticks(np.linspace(0, 1, 6))
+    bx.legend(fontsize=8, loc="upper left", ncol=2)
     bx.grid(alpha=0.3, axis="y")
     bx.set_title(f"test set: {out['test_set']['n']} starts from START")
     fig.suptitle(f"Controllers compared: {out['model']} model, α0 = {out['alpha']:g}°, "
@@ -283,7 +285,7 @@ def main(argv=None) -> int:
     ap.add_argument("--alpha", type=float, default=40.0, metavar="DEG", help="trim angle of attack (default 40)")
     ap.add_argument("--model", choices=MODELS, default="unsteady")
     ap.add_argument("--controllers", default=DEFAULT_CONTROLLERS,
-                    help="comma-separated: lqr, place, sac, ppo, or PATH.zip (default lqr,place,sac,ppo)")
+                    help=f"comma-separated: lqr, lqr-bryson, place, sac, ppo, or PATH.zip (default {DEFAULT_CONTROLLERS})")
     ap.add_argument("--grid", type=int, default=41, help="lattice points per slice axis, >= 3 (default 41)")
     ap.add_argument("--slice", default="beta,p", help="two of beta,p,r,phi (default beta,p)")
     ap.add_argument("--test-n", type=int, default=200, help="random test starts (default 200)")

@@ -74,8 +74,11 @@ _COMMON = {
     "success_bonus": 1.0,  # per control period inside the RECOVERY box, in units of c (a state at its limit = 1)
     # departure: −reward_scale · c_max / (1 − γ), the discounted cost of sitting at the limits for ever
     "p_wide": 0.5,       # share of training starts from the wide box of TRAIN_START (the rest: START)
+    "wide_p_dps": 60.0,  # roll-rate half-width of the wide box, deg/s (the slice spans ±120)
     "episode_s": 15.0,   # training episode length, s (eval flights are 30 s); truncation is bootstrapped
+    "normalize_reward": False,  # SB3 VecNormalize on the reward only (training-time; nothing to ship)
     "net_arch": [64, 64],
+    "activation": "relu",
 }
 
 #: Hyperparameters, one dict per algorithm. Keys of ``_COMMON`` configure the environment
@@ -97,21 +100,31 @@ HYPERPARAMS = {
         "ent_coef": "auto",
     },
     "ppo": {
+        # PPO from scratch found no stabilising policy in 8 pilot configurations (up to 2.5 M
+        # decisions; README): it starts from an imitation of lqr-bryson (behaviour cloning +
+        # DAgger, :func:`warm_start`) and PPO fine-tunes that on the training reward, slowly.
         **_COMMON,
         "n_envs": 8,
-        "learning_rate": 3e-4,
+        "warm_start": "lqr-bryson",  # None: from scratch; or the classical teacher to imitate first
+        "warm_start_log_std": -1.5,  # action log-std after the warm start (std 0.22 of the ±20° range)
+        "learning_rate": 5e-5,  # small: fine-tuning; 1e-4 drifted off the imitation within 100 k decisions
         "n_steps": 256,         # per env: 2048 decisions per update
         "batch_size": 256,
         "n_epochs": 10,
         "gamma": 0.98,
         "gae_lambda": 0.95,
-        "clip_range": 0.2,
+        "clip_range": 0.1,
         "ent_coef": 0.0,
-        "log_std_init": 0.0,    # initial action std 1 (of the ±20° range): explore the large deflections
+        "log_std_init": 0.0,    # from scratch: initial action std 1 (of the ±20° range)
+        "use_sde": False,       # generalised state-dependent exploration (temporally correlated noise)
+        "sde_sample_freq": -1,
+        "ortho_init": True,
     },
 }
-_ENV_KEYS = ("n_stack", "stride", "features", "action_repeat", "cost", "p_wide", "episode_s", "reward_scale", "success_bonus", "n_envs")
-_POLICY_KEYS = ("net_arch", "log_std_init")
+_ENV_KEYS = ("n_stack", "stride", "features", "action_repeat", "cost", "p_wide", "wide_p_dps", "episode_s", "normalize_reward",
+             "warm_start", "warm_start_log_std", "reward_scale", "success_bonus", "n_envs")
+_POLICY_KEYS = ("net_arch", "log_std_init", "activation", "ortho_init")
+_ACTIVATIONS = ("tanh", "relu")
 
 #: Observation scale per observation name (SI/rad): the departure limits, the deflection limit,
 #: 0.25 for a lag state (its static value near the departure limit is 0.16–0.24).
@@ -236,15 +249,17 @@ class ObsProcessor:
 
 
 # ============================================================================ training env
-def sample_train_starts(rng: np.random.Generator, n_rows: int, state_names, p_wide=None) -> np.ndarray:
+def sample_train_starts(rng: np.random.Generator, n_rows: int, state_names, p_wide=None,
+                        wide_p_dps=None) -> np.ndarray:
     """Start states for training (:data:`TRAIN_START`; ``p_wide`` overrides its share of wide
-    starts), (N, n) in SI/rad."""
+    starts, ``wide_p_dps`` the roll-rate half-width of the wide box), (N, n) in SI/rad."""
     x = sample_initial_states(rng, n_rows, state_names)
     p_wide = TRAIN_START["p_wide"] if p_wide is None else p_wide
     wide = rng.random(n_rows) < p_wide
     if wide.any():
         w = TRAIN_START["wide"]
-        half = np.radians([w["beta_deg"], w["p_dps"], w["r_dps"], w["phi_deg"]])
+        half = np.radians([w["beta_deg"], w["p_dps"] if wide_p_dps is None else wide_p_dps, w["r_dps"],
+                           w["phi_deg"]])
         x[wide, :4] = rng.uniform(-half, half, (int(wide.sum()), 4))
     return x
 
@@ -276,7 +291,7 @@ class TrainEnv(gym.Wrapper):
     """
 
     def __init__(self, model="unsteady", alpha0=40.0, gamma=0.99, n_stack=4, stride=1, features="stack",
-                 action_repeat=1, cost="env", p_wide=0.5, episode_s=15.0, reward_scale=0.1, success_bonus=1.0,
+                 action_repeat=1, cost="env", p_wide=0.5, wide_p_dps=60.0, episode_s=15.0, reward_scale=0.1, success_bonus=1.0,
                  observe="measured"):
         if cost not in ("env", "l1"):
             raise ValueError(f"cost = {cost!r}; allowed: 'env', 'l1'")
@@ -287,7 +302,7 @@ class TrainEnv(gym.Wrapper):
         u = env.unwrapped
         self.proc = ObsProcessor(u.observation_names, n_stack, stride, features, u.dt * action_repeat,
                                  action_repeat)
-        self.repeat, self.cost, self.p_wide = int(action_repeat), cost, float(p_wide)
+        self.repeat, self.cost, self.p_wide, self.wide_p_dps = int(action_repeat), cost, float(p_wide), wide_p_dps
         self._inv_lim = 1.0 / np.concatenate((_DEP_RAD, np.full(2, math.radians(20.0) / REWARD["control"])))
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.proc.feature_dim,), dtype=np.float32)
         self.k_cost = EPISODE_S / u.dt
@@ -299,7 +314,7 @@ class TrainEnv(gym.Wrapper):
             super().reset(seed=seed)  # seed the env's generator, then draw our own start
         if options is None or "x0" not in options:
             x0 = sample_train_starts(self.env.unwrapped.np_random, 1, self.env.unwrapped.state_names,
-                                     self.p_wide)[0]
+                                     self.p_wide, self.wide_p_dps)[0]
             options = {**(options or {}), "x0": x0}
         obs, info = self.env.reset(options=options)
         return self.proc.reset(obs[None])[0], info
@@ -563,6 +578,9 @@ def _make_callback(core, out: Path, eval_freq: int, proc_cfg: dict, algo: str, v
             super().__init__(verbose)
             self.history, self.best, self._next = [], None, eval_freq
 
+        def _on_training_start(self) -> None:
+            self.evaluate()  # the starting point (after a warm start: the imitation alone)
+
         def _on_step(self) -> bool:
             if self.num_timesteps >= self._next:
                 self._next += eval_freq
@@ -615,6 +633,132 @@ def hyperparams(algo: str, overrides: dict | None = None) -> dict:
     return hp
 
 
+def _rollouts(teacher_name, model, alpha0, proc: ObsProcessor, train_kw: dict, gamma: float, n_rows: int,
+              seed: int, student=None, duration_s: float = 15.0):
+    """Fly from training starts with a classical teacher labelling every decision point.
+
+    ``student`` None: the teacher flies (behaviour cloning data); else the student
+    (:class:`RLPolicy`) flies and the teacher, its estimator fed by the same observations,
+    only labels (DAgger data). Returns features, teacher actions, training rewards and the
+    rows alive at each decision point, each with a leading decision axis.
+    """
+    from highalpha_env.analysis.regions_cli import make_policy
+    core = BatchedLatDir(model=model, alpha0=alpha0)
+    teacher = make_policy(teacher_name, core)
+    rng = np.random.default_rng(seed)
+    x0 = sample_train_starts(rng, n_rows, core.state_names, train_kw["p_wide"], train_kw.get("wide_p_dps"))
+    obs = core.reset(x0)
+    teacher.reset()
+    if student is not None:
+        student.reset()
+    k = proc.action_repeat
+    feats, acts, rews, alive = [], [], [], []
+    proc.reset(obs)
+    inv_lim = 1.0 / np.concatenate((_DEP_RAD, np.full(2, math.radians(20.0) / REWARD["control"])))
+    done = np.zeros(n_rows, bool)
+    start = np.ones(n_rows, bool)
+    r_acc = np.zeros(n_rows)
+    for j in range(round(duration_s / core.dt)):
+        a, _ = teacher.predict(obs, episode_start=start)
+        if student is not None:
+            a_fly, _ = student.predict(obs, episode_start=start)
+        else:
+            a_fly = a
+        start[:] = False
+        if j % k == 0:
+            if j > 0:
+                rews.append(r_acc.copy())
+                r_acc[:] = 0.0
+            feats.append(proc.features())
+            acts.append(np.asarray(a, np.float32))
+            alive.append(~done)
+        obs, reward, term, _, info = core.step(np.asarray(a_fly, float))
+        x = info["state"]
+        if train_kw["cost"] == "env":
+            c = -(EPISODE_S / core.dt) * reward
+        else:
+            c = np.abs(np.concatenate((x[:, :4], core.delta), axis=1)) @ inv_lim
+        box = in_recovery_box(x)
+        new_dep = term & ~done
+        r_acc += np.where(done, 0.0, train_kw["reward_scale"] * (-c + train_kw["success_bonus"] * box))
+        r_acc[new_dep] = -train_kw["reward_scale"] * _C_MAX / (1.0 - gamma)
+        done = term.copy()
+        if (j + 1) % k == 0:
+            proc.push(obs)
+    rews.append(r_acc.copy())
+    return np.array(feats), np.array(acts), np.array(rews), np.array(alive)
+
+
+def warm_start(agent, teacher: str, model: str, alpha0: float, proc: ObsProcessor, gamma: float, train_kw: dict,
+               log_std: float | None, seed: int, n_rows: int = 1000, iterations: int = 4, epochs: int = 10) -> dict:
+    """Imitation of a classical teacher (behaviour cloning, then DAgger) into a PPO policy, before PPO.
+
+    Iteration 0: the teacher (``"lqr-bryson"``, ``"lqr"`` or ``"place"``, with its Kalman
+    estimator) flies ``n_rows`` training starts for 15 s; at each decision point the student's
+    features and the teacher's (saturated) action are a regression sample for the policy
+    mean, and the discounted training return from there a sample for the value function.
+    Iterations 1…: the student flies, the teacher labels the states the student visits
+    (DAgger), and the policy mean is refitted on all samples so far. The action log-std is
+    then set to ``log_std``. Returns a summary (samples, losses, the student's success on the
+    fixed evaluation set after each iteration).
+    """
+    import torch
+    pol = agent.policy
+    opt = torch.optim.Adam(pol.parameters(), lr=1e-3)
+    gen = torch.Generator().manual_seed(seed)
+    Xs, Ys = [], []
+    core = BatchedLatDir(model=model, alpha0=alpha0)
+    history = []
+    R = VM = None
+    for it in range(iterations):
+        student = None if it == 0 else RLPolicy(agent, ObsProcessor.from_config(proc.config()))
+        feats, acts, rews, alive = _rollouts(teacher, model, alpha0, proc, train_kw, gamma, n_rows,
+                                             seed + it, student)
+        T = len(feats)
+        m = alive.reshape(-1)
+        Xs.append(torch.as_tensor(feats.reshape(T * feats.shape[1], -1)[m]))
+        Ys.append(torch.as_tensor(acts.reshape(T * acts.shape[1], -1)[m]))
+        if it == 0:  # value targets from the teacher's own flights
+            ret = np.zeros_like(rews)
+            g = np.zeros(rews.shape[1])
+            for t in range(T - 1, -1, -1):  # discounted return; nothing after a departure
+                nxt = alive[t + 1] if t + 1 < T else np.zeros(rews.shape[1], bool)
+                g = rews[t] + gamma * g * nxt
+                ret[t] = g
+            # the return is cut off at 15 s: fit it only where the cut-off weighs < gamma^50
+            vm = (alive & (np.arange(T) < T - 50)[:, None]).reshape(-1)[m]
+            R = torch.as_tensor(ret.reshape(-1)[m], dtype=torch.float32)
+            VM = torch.as_tensor(vm, dtype=torch.float32)
+        X, Y = torch.cat(Xs), torch.cat(Ys)
+        n, n0 = len(X), len(R)
+        for _ in range(epochs):
+            perm = torch.randperm(n, generator=gen)
+            for i in range(0, n, 1024):
+                idx = perm[i:i + 1024]
+                f = pol.extract_features(X[idx], pol.pi_features_extractor)
+                lp, lv = pol.mlp_extractor(f)
+                loss_pi = ((pol.action_net(lp) - Y[idx]) ** 2).mean()
+                loss = loss_pi
+                vidx = idx[idx < n0]
+                if len(vidx):
+                    f = pol.extract_features(X[vidx], pol.pi_features_extractor)
+                    _, lv = pol.mlp_extractor(f)
+                    w = VM[vidx]
+                    loss_v = (w * (pol.value_net(lv).squeeze(-1) - R[vidx]) ** 2).sum() / w.sum().clamp(min=1.0)
+                    loss = loss + 0.5 * loss_v
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+        ev = evaluate_on_eval_set(RLPolicy(agent, ObsProcessor.from_config(proc.config())), core)
+        history.append({"iteration": it, "samples": int(n), "loss_pi": round(float(loss_pi.detach()), 5),
+                        "success_all": ev["all"]["success_rate"], "success_random": ev["random"]["success_rate"]})
+    if log_std is not None:
+        with torch.no_grad():
+            pol.log_std.fill_(float(log_std))
+    return {"teacher": teacher, "rows_per_iteration": int(n_rows), "epochs": int(epochs),
+            "loss_v": round(float(loss_v.detach()), 4), "log_std": log_std, "iterations": history}
+
+
 def train(algo: str, model: str = "unsteady", alpha0: float = 40.0, steps: int = 100_000, seed: int = 0,
           out="runs/rl", overrides: dict | None = None, eval_freq: int | None = None,
           progress_bar: bool = True, observe: str = "measured", command: str | None = None,
@@ -664,13 +808,22 @@ def train(algo: str, model: str = "unsteady", alpha0: float = 40.0, steps: int =
     torch.set_num_threads(1)  # 2 cores shared: one per training
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    env_kw = {k: hp.pop(k) for k in _ENV_KEYS}
+    env_kw = {k: hp.pop(k) for k in _ENV_KEYS if k in hp}
     n_envs = env_kw.pop("n_envs")
+    norm_reward = env_kw.pop("normalize_reward")
+    warm = env_kw.pop("warm_start", None)
+    warm_log_std = env_kw.pop("warm_start_log_std", None)
     pol_kw = {k: hp.pop(k) for k in _POLICY_KEYS if k in hp}
+    if pol_kw.get("activation") not in _ACTIVATIONS:
+        raise ValueError(f"activation = {pol_kw.get('activation')!r}; allowed: {', '.join(_ACTIVATIONS)}")
+    pol_kw["activation_fn"] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[pol_kw.pop("activation")]
     gamma = hp["gamma"]
     venv = make_vec_env(lambda: TrainEnv(model, alpha0, gamma=gamma, observe=observe, **env_kw),
                         n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv)
     proc_cfg = _first_proc(venv).config()
+    if norm_reward:
+        from stable_baselines3.common.vec_env import VecNormalize
+        venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=gamma)
     try:
         import tensorboard  # noqa: F401
         tb = str(out / "tb")
@@ -679,9 +832,16 @@ def train(algo: str, model: str = "unsteady", alpha0: float = 40.0, steps: int =
     agent = _sb3_class(algo)("MlpPolicy", venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
                              policy_kwargs=pol_kw, **hp)
     core = BatchedLatDir(model=model, alpha0=alpha0, observe=observe)
+    t0 = time.perf_counter()
+    warm_info = None
+    if warm is not None:
+        warm_info = warm_start(agent, warm, model, alpha0, ObsProcessor.from_config(proc_cfg), gamma,
+                               {k: env_kw[k] for k in ("cost", "reward_scale", "success_bonus", "p_wide", "wide_p_dps")},
+                               warm_log_std, seed)
+        if verbose:
+            print(f"[{algo} warm start] {warm_info}", flush=True)
     eval_freq = eval_freq or max(1000, steps // 10)
     cb = _make_callback(core, out, eval_freq, proc_cfg, algo, verbose)
-    t0 = time.perf_counter()
     agent.learn(total_timesteps=int(steps), callback=cb, progress_bar=progress_bar)
     wall = time.perf_counter() - t0
     agent.save(out / "last.zip")
@@ -700,6 +860,7 @@ def train(algo: str, model: str = "unsteady", alpha0: float = 40.0, steps: int =
         "train_start": TRAIN_START,
         "policy": proc.config(),
         "best_at_timesteps": cb.best[1],
+        "warm_start": warm_info,
         "evaluation": {"eval_set_version": EVAL_SET_VERSION, "eval_set": EVAL_SET,
                        **evaluate_on_eval_set(best, core)},
     }

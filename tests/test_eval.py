@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import eval as ev  # noqa: E402  (the script at the repository root)
 
-CONTROLLERS = ("lqr", "place", "sac", "ppo")
+CONTROLLERS = ("lqr", "lqr-bryson", "place", "sac", "ppo")
 
 
 def run(*args, timeout=300):
@@ -38,7 +38,7 @@ def test_json_has_the_documented_shape(tiny):
     assert list(out["controllers"]) == list(CONTROLLERS)
     for name, c in out["controllers"].items():
         if "error" in c:  # only a classical design may be impossible on a model (e.g. place)
-            assert name in ("lqr", "place") and c["error"]
+            assert name in ("lqr", "lqr-bryson", "place") and c["error"]
             continue
         assert {"attraction_fraction", "success_rate", "mean_recovery_s", "rms_deflection_deg", "travel_deg",
                 "departure_rate", "attracted_outside_controllable"} <= set(c)

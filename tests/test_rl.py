@@ -81,12 +81,12 @@ def test_eval_set_is_fixed():
 # ---------------------------------------------------------------- train.py end to end
 @pytest.fixture(scope="module")
 def tiny_ppo(tmp_path_factory):
-    """train.py for 1024 steps (2 envs x 256 steps x 2 updates): a real, untrained model."""
+    """train.py for 1024 steps (2 envs x 256 steps x 2 updates, no warm start): a real, untrained model."""
     out = tmp_path_factory.mktemp("ppo")
     r = subprocess.run([sys.executable, "train.py", "--algo", "ppo", "--model", "unsteady", "--alpha0", "40",
                         "--steps", "1024", "--seed", "3", "--out", str(out), "--no-progress",
                         "--set", "n_envs=2", "--set", "n_steps=256", "--set", "batch_size=128",
-                        "--set", "n_epochs=1", "--eval-freq", "512"],
+                        "--set", "n_epochs=1", "--set", "warm_start=null", "--eval-freq", "512"],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     return out
@@ -102,7 +102,7 @@ def test_train_writes_a_model_that_loads_and_predicts(tiny_ppo):
     assert 0.0 <= meta["evaluation"]["all"]["success_rate"] <= 1.0
     assert meta["hyperparameters"]["n_envs"] == 2
     hist = json.loads((tiny_ppo / "evaluations.json").read_text())
-    assert [h["timesteps"] for h in hist] == [512, 1024]
+    assert [h["timesteps"] for h in hist] == [0, 512, 1024]  # the start, then every --eval-freq
     pol = load_policy(zp)
     env = gym.make("HighAlphaLatDir-v0")
     obs, _ = env.reset(seed=0)
@@ -142,6 +142,32 @@ def test_policy_works_in_sb3_evaluate_policy(tiny_ppo):
     venv = make_vec_env("HighAlphaLatDir-v0", n_envs=2, seed=0, env_kwargs={"alpha0": 40})
     mean, _ = evaluate_policy(pol, venv, n_eval_episodes=2)
     assert np.isfinite(mean) and mean <= 0
+
+
+def test_warm_start_imitates_the_teacher_and_sets_the_exploration():
+    """A short DAgger warm start: the PPO policy mean moves to the teacher's actions."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from agents.rl import TrainEnv, _rollouts, warm_start
+    venv = make_vec_env(lambda: TrainEnv(n_stack=2, action_repeat=5, features="diff", cost="l1"), n_envs=1, seed=0)
+    agent = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, device="cpu", seed=0)
+    proc = venv.envs[0].env.proc
+    kw = {"cost": "l1", "reward_scale": 0.1, "success_bonus": 1.0, "p_wide": 0.5, "wide_p_dps": 60.0}
+    feats, acts, _, alive = _rollouts("lqr-bryson", "unsteady", 40.0, ObsProcessor.from_config(proc.config()),
+                                      kw, 0.98, 20, seed=7, duration_s=3.0)
+    X, Y = torch.as_tensor(feats[alive]), torch.as_tensor(acts[alive])
+
+    def mse():
+        with torch.no_grad():
+            return float(((agent.policy._predict(X, deterministic=True) - Y) ** 2).mean())
+
+    before = mse()
+    info = warm_start(agent, "lqr-bryson", "unsteady", 40.0, ObsProcessor.from_config(proc.config()), 0.98, kw,
+                      -1.5, seed=0, n_rows=40, iterations=2, epochs=3)
+    assert mse() < 0.5 * before
+    assert np.allclose(agent.policy.log_std.detach().numpy(), -1.5)
+    assert [h["iteration"] for h in info["iterations"]] == [0, 1] and info["teacher"] == "lqr-bryson"
 
 
 def test_train_cli_errors():
