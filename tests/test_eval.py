@@ -101,6 +101,7 @@ def test_hard_point_is_where_controllers_differ():
     m = np.zeros(25, bool)
     m[12] = True  # the origin: everyone
     a, b = m.copy(), m.copy()
-    b[13] = b[14] = True  # one controller also brings (12.5, 0) and (25, 0) home
+    b[13] = b[14] = True  # one controller also brings the next two points along +beta home
     pt, i = ev.pick_hard_point(sl, np.ones(25, bool), {"a": a, "b": b})
-    assert i == 14 and pt == {"beta": 25.0, "p": 0.0}
+    beta, p = sl.axes_deg()
+    assert i == 14 and pt == {"beta": beta[4], "p": p[2]} and beta[4] > 0 and p[2] == 0
