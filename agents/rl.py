@@ -20,14 +20,19 @@ Everything the RL agents need lives here; ``train.py`` is a thin command line ov
   every controller alike.
 * :data:`EVAL_SET_VERSION`, :func:`eval_initial_states` — the fixed, versioned set of initial
   conditions of the evaluation callback and of the shipped policies' JSON.
+* :func:`warm_start` — imitation of a classical teacher (behaviour cloning, then DAgger), the
+  starting point of the shipped PPO policies.
 
 Observation design (pilot runs, numbers in the README section "Controllers compared"): the
 env's ``observe="measured"`` hides the lag states C_l,d, C_n,d. Without memory a policy sees
 (β, p, r, φ, δ) only; with a short history it can infer the aerodynamic moment (and hence
 the lag states) from the change of p and r between samples. The observation is therefore
 scaled by fixed physical scales (the departure limits, 20° for the deflections: no running
-statistics to drift or to ship) and stacked over ``n_stack`` samples ``stride`` control
-periods apart; see ``HYPERPARAMS[...]["n_stack"]``.
+statistics to drift or to ship) and kept over ``n_stack`` decisions, passed as the newest
+sample and the rates of change between samples (``features="diff"``). The policy decides
+every ``action_repeat`` control periods (10 Hz) and holds its command in between; the env
+and its actuators run at 50 Hz as for every controller. Without memory no pilot agent (and
+no imitation of the estimator-based LQR) stabilised the aircraft; with it they did.
 """
 
 from __future__ import annotations
