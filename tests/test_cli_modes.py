@@ -63,3 +63,17 @@ def test_console_script_unknown_model_exits_nonzero():
     p = subprocess.run([sys.executable, "-m", "highalpha_env.cli", "modes", "--model", "quasi"],
                        capture_output=True, text=True)
     assert p.returncode == 2 and "invalid choice: 'quasi'" in p.stderr
+
+
+def test_malformed_aircraft_file_one_line_error(tmp_path, capsys):
+    from importlib import resources
+    text = (resources.files("highalpha_env") / "data" / "delta65.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("Iz_kgm2 = 68950.0", "Iz = 68950.0"))
+    rc, out, err = run(["modes", "--aircraft", str(bad)], capsys)
+    assert rc == 2 and out == "" and err.count("\n") == 1
+    assert f"{bad}: missing key [mass].Iz_kgm2" in err
+    good = tmp_path / "good.toml"
+    good.write_text(text)
+    rc, out, _ = run(["modes", "--aircraft", str(good), "--alpha", "30", "--json"], capsys)
+    assert rc == 0 and json.loads(out)["cases"][0]["alpha"] == 30.0

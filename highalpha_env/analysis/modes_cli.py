@@ -78,13 +78,14 @@ def _print_table(out: dict):
 
 
 def _cmd(args):
-    out = run_modes(args.alpha, args.model, args.k)
+    aircraft = Aircraft.from_toml(args.aircraft) if args.aircraft else Aircraft.load()
+    out = run_modes(args.alpha, args.model, args.k, aircraft)
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         _print_table(out)
     if args.plot:
-        plot_fig9(args.plot, alphas=args.alpha)
+        plot_fig9(args.plot, alphas=args.alpha, aircraft=aircraft)
         if not args.json:
             print(f"wrote {args.plot}")
 
@@ -98,6 +99,7 @@ def register(sub):
     p.add_argument("--model", choices=MODELS, default="unsteady")
     p.add_argument("--k", type=float, nargs="+", metavar="K",
                    help="reduced frequencies for the derivative model (default: 0.026 0.046 0.07)")
+    p.add_argument("--aircraft", metavar="FILE.toml", help="an aircraft file (default: the packaged delta65)")
     p.add_argument("--json", action="store_true", help="print JSON (DESIGN.md shape) on stdout")
     p.add_argument("--plot", metavar="F.png", help="write the Fig. 9 plot")
     p.set_defaults(func=_cmd)
