@@ -67,7 +67,7 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
         Trim angle of attack, deg.
     model : {"unsteady", "derivative", "nonlinear"}
     controllers : sequence of str
-        Names (``lqr``, ``place``, ``sac``, ``ppo``) or SB3 zip paths.
+        Names (``lqr``, ``lqr-bryson``, ``place``, ``sac``, ``ppo``) or SB3 zip paths.
     grid : int
         Lattice points per axis of the slice (≥ 3).
     slice_ : str
