@@ -13,8 +13,6 @@ then applied by the env's actuators, the same as for every agent.
 
 from __future__ import annotations
 
-import math
-
 import control
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov

@@ -41,14 +41,13 @@ import copy
 import json
 import math
 import platform
-import sys
 import time
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-from highalpha_env.env import (DEPARTURE, EPISODE_S, RECOVERY, REWARD, START, BatchedLatDir,
+from highalpha_env.env import (DEPARTURE, EPISODE_S, REWARD, BatchedLatDir,
                                in_recovery_box, sample_initial_states)
 
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"

@@ -1,6 +1,5 @@
 """The aircraft file: trim, interpolation, provenance rules and bad files."""
 
-import math
 import tomllib
 from importlib import resources
 

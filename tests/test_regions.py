@@ -124,9 +124,7 @@ def test_bad_poles_raise(ac):
         place_gain(dyn.A, dyn.B, [-1, -2])
     with pytest.raises(ValueError, match="no complex conjugate"):
         place_gain(dyn.A, dyn.B, [-1 + 1j, -1, -2, -3, -4, -5])
-    B = dyn.B.copy()
-    B[:, 0] = 0  # aileron alone cannot move the Cn lag and sideslip independently enough
-    with pytest.raises(ValueError, match="poles|controllable"):
+    with pytest.raises(ValueError, match="poles|controllable"):  # B = 0: nothing can be placed
         place_gain(dyn.A, np.zeros_like(dyn.B), [-1, -2, -3, -4, -5, -6])
 
 

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from highalpha_env.aero import AeroModel, Lag, LinearAero, UnsteadyModel
+from highalpha_env.aero import AeroModel, LinearAero, UnsteadyModel
 from highalpha_env.aircraft import AlphaRangeError
 from highalpha_env.analysis.modes import modes_case
 from highalpha_env.dynamics import LateralDynamics

@@ -17,9 +17,7 @@ fills the 2.5° nodes in between by PCHIP of the design nodes.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np

@@ -201,7 +201,7 @@ def _cmd_explain(args):
             f = lambda c: ", ".join(f"{x['name']} {x['re']:+.3f}" + (f"±{x['im']:.3f}i" if x['im'] > 0 else "")  # noqa: E731
                                     for x in c["modes"])
             print(f"  alpha {m['alpha']:.1f}  start: {f(m['start'])}\n             final: {f(m['final'])}")
-        print("  (" + "; ".join(modes[0]["fallbacks"]) + f": from the base aircraft)" if modes[0]["fallbacks"] else "")
+        print("  (" + "; ".join(modes[0]["fallbacks"]) + ": from the base aircraft)" if modes[0]["fallbacks"] else "")
     for p in written:
         if str(p).endswith(".md"):
             print(f"\nwrote {len(written)} files to {args.report} ({p.name} lists them)")

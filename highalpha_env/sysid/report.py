@@ -208,7 +208,7 @@ def markdown(ex, figures=()) -> str:
             st = s.added.statistic()
             stat = f"{st['name']} {st['value']:.4g} > {st['threshold']:.4g}"
         lines.append(f"| {i} | {eff} | {mean} | " + " | ".join(f"{s.fit.rms(c):.4g}" for c in coefs) + f" | {stat} |")
-    lines += ["", f"Noise floor (second differences): " + ", ".join(
+    lines += ["", "Noise floor (second differences): " + ", ".join(
         f"{c} {noise_floor(ex.meas, c):.3g}" for c in coefs) + ".", "", f"Stopped: {ex.stop_reason}.", ""]
     for c in coefs:
         lines.append(f"## {c}: fitted parameters per alpha group")
