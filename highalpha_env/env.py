@@ -702,6 +702,52 @@ class BatchedLatDir:
         self._restart_lines(rows, obs)
         return obs
 
+    def keep_rows(self, rows) -> None:
+        """Drop every row but ``rows`` from the batch, now (compaction of a batch whose other
+        rows are decided: :func:`highalpha_env.rollout.fly_decided`).
+
+        Every per-row quantity keeps its value for the kept rows (state, deflections, the
+        departed flags, the episode and recovery clocks, gusts, per-row generators and what
+        they have drawn ahead), so each kept row goes on exactly as it would have in the full
+        batch: the step code is row by row. The global clock :attr:`t` goes on.
+
+        Parameters
+        ----------
+        rows : (N,) bool array
+            The rows to keep, in their order.
+
+        Raises
+        ------
+        ValueError
+            With a pure delay (``delay_s``): its lines hold the batch's recent past and are
+            not compacted.
+        """
+        keep = self._row_mask(rows)
+        if self._act_line is not None or self._sense_line is not None:
+            raise ValueError("keep_rows: a core with delay_s holds each row's past in its delay lines; "
+                             "compaction is not supported there")
+        idx = np.flatnonzero(keep)
+        self._z = np.asfortranarray(self._z[idx])  # column-major, as reset makes it (see _advance)
+        self.done = self.done[idx]
+        self._any_done = bool(self.done.any())
+        self._k0, self._entry_k = self._k0[idx], self._entry_k[idx]
+        self._k0_min = float(self._k0.min(initial=np.inf))
+        if self._gust_filter is not None:
+            self._gust_x, self.gust = self._gust_x[idx], self.gust[idx]
+        if self._row_rngs is not None:
+            self._row_rngs = [self._row_rngs[i] for i in idx]
+            for name in ("_noise_buf", "_noise_pos", "_start_buf", "_start_pos", "_gust_buf", "_gust_pos"):
+                v = getattr(self, name)
+                if v is not None:
+                    setattr(self, name, v[idx])
+
+    @property
+    def box_entry_step(self) -> np.ndarray:
+        """(N,) float: the step of the global clock (``t / dt``) at which each row's current stay in
+        the :data:`RECOVERY` box began; inf outside the box. ``is_success`` holds once the stay
+        has lasted ``hold_s``."""
+        return self._entry_k.copy()
+
     def _restart_lines(self, rows, obs):
         """Delay lines of restarted rows (mask or indices) start afresh: zero commands, sensors at ``obs``."""
         if self._act_line is not None:

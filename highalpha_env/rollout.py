@@ -4,6 +4,8 @@ Every closed-loop flight of the project goes through :func:`fly`: the attraction
 (:func:`highalpha_env.analysis.regions.attraction_mask`), the RL evaluation set, the DAgger
 rollouts of the imitation warm start, and the rerun recordings of ``eval.py``. One loop means
 one convention for the policy call, one effort figure and one success criterion.
+:func:`fly_decided` is the same loop for maps that need one verdict per row: rows leave the
+batch as soon as their verdict is known, so the batch shrinks as the flight goes on.
 
 Policy convention (Stable-Baselines3's, made explicit): each control period the loop calls
 
@@ -191,10 +193,7 @@ def fly(policy, core: BatchedLatDir, x0: np.ndarray, duration_s: float = EPISODE
         raise ValueError(f"norm_times_s {list(norm_times_s)} must lie in [0, {duration_s}] s")
     if estimator_start not in ESTIMATOR_STARTS:
         raise ValueError(f"estimator_start = {estimator_start!r}; allowed: {', '.join(ESTIMATOR_STARTS)}")
-    obs = core.reset(np.asarray(x0, dtype=float), delta0)
-    if estimator_start == "zero":
-        obs = obs.copy()
-        obs[:, :-2] = 0.0  # every entry but the two applied deflections (observation_names)
+    obs = _first_observation(core, x0, delta0, estimator_start)
     N, n = core.x.shape
     start = np.ones(N, dtype=bool)
     state = None
@@ -252,3 +251,122 @@ def fly(policy, core: BatchedLatDir, x0: np.ndarray, duration_s: float = EPISODE
                   travel_deg=np.degrees(travel), final_state=core.x.copy(),
                   norm_times_s=norm_steps * core.dt, norms=norms, steps=k, steps_flown=steps_flown,
                   history=history)
+
+
+def _first_observation(core, x0, delta0, estimator_start):
+    """Reset ``core`` to ``x0`` and return what the policy is shown first (:func:`fly`)."""
+    obs = core.reset(np.asarray(x0, dtype=float), delta0)
+    if estimator_start == "zero":
+        obs = obs.copy()
+        obs[:, :-2] = 0.0  # every entry but the two applied deflections (observation_names)
+    return obs
+
+
+class _Unsplittable(Exception):
+    """A policy state whose rows cannot be told apart (see :func:`take_rows`)."""
+
+
+def take_rows(state, idx, n_rows: int):
+    """The rows ``idx`` of a policy's memory (SB3 ``state``), for a batch that loses rows.
+
+    ``None`` stays ``None``; a tuple or list is taken element by element; an array must have
+    the batch's ``n_rows`` rows first (e.g. :class:`agents.linear.LinearPolicy`'s estimator
+    state). Anything else (e.g. an LSTM state (layers, N, h)) raises :class:`ValueError`.
+    """
+    try:
+        return _take(state, idx, n_rows)
+    except _Unsplittable:
+        raise ValueError(f"the policy state {type(state).__name__} does not hold its {n_rows} rows first: "
+                         "its rows cannot be taken apart") from None
+
+
+def _take(state, idx, n_rows):
+    if state is None:
+        return None
+    if isinstance(state, (tuple, list)):
+        return type(state)(_take(s, idx, n_rows) for s in state)
+    if isinstance(state, np.ndarray) and state.ndim >= 1 and state.shape[0] == n_rows:
+        return state[idx]
+    raise _Unsplittable
+
+
+def fly_decided(policy, core: BatchedLatDir, x0: np.ndarray, duration_s: float, decide, *,
+                estimator_start: str = "measured", check_every: int = 10, after_step=None,
+                deterministic: bool = True):
+    """Fly as :func:`fly` does, handing rows to ``decide`` and dropping those it settles.
+
+    The loop, the policy convention and the first observation are :func:`fly`'s. Every
+    ``check_every`` control periods, between the policy's call and the core's step, it calls
+
+        settled = decide(k, rows, obs, state)
+
+    with k the step about to be flown (the true state is ``core.x``, time k·dt), ``rows``
+    (M,) the original indices of the rows still in the batch, ``obs`` and ``state`` what the
+    policy was given and returned for them. ``decide`` records the verdicts it can give and
+    returns the (M,) bool mask of those rows; they leave the batch (:meth:`BatchedLatDir.keep_rows`
+    and :func:`take_rows` on the policy state). Each row's flight is computed row by row, so
+    the rows that stay fly exactly as in the full batch. When the policy's state cannot be
+    split (:func:`take_rows`) or the core cannot be compacted, settled rows stay in the batch
+    (their verdicts stand; they only cost time). ``after_step(k, rows, result)``, if given, is
+    called after every step with the core's ``(obs, reward, terminated, truncated, info)``.
+
+    Returns
+    -------
+    rows : (M,) int array
+        The original indices of the rows still in the batch at the end (never settled).
+    result : tuple or None
+        The core's last ``step`` result for those rows (None if no step was flown).
+    steps : int
+        Control periods flown (fewer than ``round(duration_s / core.dt)`` when every row was
+        settled before the end).
+    """
+    if not duration_s > 0:
+        raise ValueError(f"duration_s = {duration_s!r} must be > 0 s")
+    if not (isinstance(check_every, (int, np.integer)) and check_every >= 1):
+        raise ValueError(f"check_every = {check_every!r} must be an integer >= 1 (control periods)")
+    if estimator_start not in ESTIMATOR_STARTS:
+        raise ValueError(f"estimator_start = {estimator_start!r}; allowed: {', '.join(ESTIMATOR_STARTS)}")
+    T = round(duration_s / core.dt)
+    obs = _first_observation(core, x0, None, estimator_start)
+    N = len(obs)
+    rows = np.arange(N)
+    start = np.ones(N, dtype=bool)
+    state, result, compact = None, None, True
+    settled_before = np.zeros(N, dtype=bool)  # settled rows kept in an uncompactable batch
+    k = 0
+    while k < T and len(rows):
+        act, state = policy.predict(obs, state=state, episode_start=start, deterministic=deterministic)
+        act = np.asarray(act, dtype=float).reshape(len(rows), core.act_dim)
+        if k % check_every == 0:
+            settled = np.asarray(decide(k, rows, obs, state), dtype=bool) & ~settled_before
+            if settled.any():
+                keep = ~settled
+                if compact:
+                    try:
+                        new_state = take_rows(state, keep, len(rows))
+                        core.keep_rows(keep)
+                    except ValueError:
+                        compact = False
+                if compact:
+                    state, act, rows, start = new_state, act[keep], rows[keep], start[keep]
+                    settled_before = settled_before[keep]
+                else:
+                    settled_before |= settled
+                if not len(rows):
+                    break
+        result = core.step(act)
+        obs = result[0]
+        start = np.zeros(len(rows), dtype=bool)
+        if after_step is not None:
+            after_step(k, rows, result)
+        k += 1
+    if compact or not settled_before.any():
+        return rows, result, k
+    live = ~settled_before
+    return rows[live], None if result is None else _result_rows(result, live), k
+
+
+def _result_rows(result, idx):
+    """A core ``step`` result restricted to some rows."""
+    obs, reward, term, trunc, info = result
+    return obs[idx], reward[idx], term[idx], trunc[idx], {key: v[idx] for key, v in info.items()}

@@ -39,9 +39,9 @@ import numpy as np
 from matplotlib.path import Path as MplPath
 from scipy.linalg import solve_continuous_lyapunov
 
-from ..dynamics import LateralDynamics
-from ..env import DEPARTURE, EPISODE_S
-from ..rollout import ESTIMATOR_STARTS, fly
+from ..dynamics import LateralDynamics, foh_discretize
+from ..env import DEPARTURE, EPISODE_S, RECOVERY
+from ..rollout import ESTIMATOR_STARTS, fly, fly_decided, state_norm
 from .controllability import RateLimitedRegion, axis_extent, inside_amplitude_region, slice_direction, support_region
 
 UNIT = {"beta": "deg", "p": "dps", "r": "dps", "phi": "deg"}
@@ -64,6 +64,12 @@ ANGLE_LIMIT_DEG = 90.0
 BALL = 0.01
 #: :func:`convergence_horizon`: horizon / slowest closed-loop time constant
 HORIZON_FACTOR = 10.0
+#: :class:`LinearClosedLoop`: a certificate holds with this relative margin on every limit, and
+#: a row is outside the controllable region with this margin on its support function (far
+#: beyond the float32 rounding of the actions, ~6e-8, that the linear model leaves out)
+CERT_MARGIN = 1e-3
+#: control periods between two looks for settled rows in the fast maps (:func:`attraction_mask`)
+CHECK_EVERY = 10
 
 
 def _check(name, value, allowed):
@@ -308,17 +314,291 @@ def converged(flight, x_before: np.ndarray, P: np.ndarray | None = None, ball: f
     P : (n, n) array, optional
     ball : float
     """
-    x_end = flight.final_state
+    return _converged(flight.departed, flight.norms[:, -1], x_before, flight.final_state, P, ball)
+
+
+def _converged(departed, norm_end, x_before, x_end, P, ball=BALL):
+    """:func:`converged` on arrays: departed (N,), state_norm at H (N,), states at H − τ and H."""
     if P is None:
         v0, v1 = (np.linalg.norm(x[:, :4], axis=1) for x in (x_before, x_end))
     else:
         v0, v1 = (np.einsum("ij,jk,ik->i", x, P, x) for x in (x_before, x_end))
-    return ~flight.departed & (flight.norms[:, -1] <= ball) & (v1 <= v0)
+    return ~departed & (norm_end <= ball) & (v1 <= v0)
+
+
+class LinearClosedLoop:
+    """The sampled closed loop of a linear output-feedback policy on a linear plant, where no
+    limit is active: the exact map s_{k+1} = M s_k, and the certificates built on it that let
+    :func:`attraction_mask` settle a row before the end of its flight.
+
+    The joint state s = (x, δ, x̂) (plant state n, applied deflections 2, the policy's estimate
+    n_d; no x̂ for a fully measured state) evolves, over one control period, as
+    ``BatchedLatDir`` and :class:`agents.linear.LinearPolicy` compute it: the command
+    c = −K x̂ (action −K x̂ / δ_max, saturated at ±1), the rate-limited actuator δ' = c when
+    |c − δ| ≤ rate·dt, the plant x' = Φ x + Γ₀ δ + Γ₁ δ' (exact for the ramping deflection,
+    :func:`highalpha_env.dynamics.foh_discretize`) and the estimator
+    x̂' = Φₑ x̂ + Γₑ₀ (δ, y) + Γₑ₁ (δ', y') with y = (β, p, r, φ) (``KalmanEstimator``). So
+    while |(K x̂)ᵢ| ≤ δ_max, |(c − δ)ⱼ| ≤ rate·dt and the rigid-body states are inside the
+    core's departure limits (all linear constraints |aᵢᵀ s| ≤ bᵢ), the flight *is* s ↦ M s.
+    :meth:`of` builds M from the policy's gains and checks it against the real code on a
+    few small flights; anything that does not match (another policy, noise, delays, gusts, a
+    nonlinear plant) gets None and is flown in full.
+
+    **Certificate** (:meth:`certified`). With M = T Λ T⁻¹ in real modal form (a 1 × 1 block
+    per real eigenvalue, a 2 × 2 block ρ R(θ), a scaled rotation, per complex pair) and
+    w = T⁻¹ s, each mode's coordinate norm ‖w_g‖ is multiplied by |λ_g| < 1 every period, so
+    it never grows. Then for every future period j ≥ 0
+
+        |aᵢᵀ M^j s| = |Σ_g aᵢᵀ T_g B_g^j w_g| ≤ Σ_g ‖aᵢᵀ T_g‖ ‖w_g‖ =: βᵢ(s),
+
+    and βᵢ(M s) ≤ βᵢ(s). A state with βᵢ(s) ≤ bᵢ for every limit therefore keeps every limit
+    inactive for ever: its whole future is M^j s exactly (a positively invariant set inside the
+    linear region; unlike a single Lyapunov ellipsoid it does not shrink along the slow modes,
+    which are what the convergence horizon is made of). Along one mode the bound is exact; it
+    is conservative only while several modes are excited, i.e. for a few time constants of
+    the fast modes.
+
+    **Outside the controllable region** (:meth:`outside`): with z = Wᵤᵀ x the plant's unstable
+    coordinates (:mod:`.controllability`), no admissible deflection history brings back a
+    state outside the amplitude-only null-controllable region (the rate limit only shrinks
+    it): z then grows without bound for any control (for one real unstable eigenvalue λ,
+    d|z|/dt ≥ λ (|z| − z_max) > 0), so the row cannot be near trim at the end of a
+    convergence horizon of 10 slowest time constants. The test uses the outer polygon of
+    supporting half-planes (:func:`.controllability.support_region`): outside it is outside
+    the region.
+    """
+
+    def __init__(self, M, n, A_lim, b_lim, box_rows, xhat_cols, plant_A, plant_B, u_max):
+        self.M, self.n = M, n
+        self._A_lim, self._b_lim, self._box = A_lim, b_lim, box_rows
+        self._xhat_cols = xhat_cols
+        lam, V = np.linalg.eig(M)
+        self.stable = bool(np.max(np.abs(lam)) < 1.0)
+        self._modal(lam, V)
+        self._plant = (plant_A, plant_B, u_max)
+        self._support = None
+
+    def _modal(self, lam, V):
+        cols, groups, used = [], [], np.zeros(len(lam), bool)
+        for i in np.argsort(-np.abs(lam)):
+            if used[i]:
+                continue
+            used[i] = True
+            if lam[i].imag == 0.0:
+                groups.append([len(cols)])
+                cols.append(V[:, i].real)
+            else:  # its conjugate: the same block
+                j = int(np.argmin(np.where(used, np.inf, np.abs(lam - lam[i].conj()))))
+                used[j] = True
+                v = V[:, i] if lam[i].imag > 0 else V[:, j]
+                groups.append([len(cols), len(cols) + 1])
+                cols += [v.real, v.imag]
+        T = np.array(cols).T
+        self.cond = float(np.linalg.cond(T))
+        self._Ti = np.linalg.inv(T) if self.cond < 1e10 else None
+        self._groups = groups
+        # ‖aᵢᵀ T_g‖ per limit i and mode g
+        self._C = np.array([[np.linalg.norm(a @ T[:, g]) for g in groups] for a in self._A_lim])
+
+    @classmethod
+    def of(cls, policy, core) -> "LinearClosedLoop | None":
+        """The closed loop of ``policy`` on ``core`` if it is linear where no limit is active and
+        matches the real code (class docstring), else None."""
+        for attr in ("K", "dyn", "L", "dt", "u_scale"):
+            if not hasattr(policy, attr):
+                return None
+        if (core.stepper.nonlinear or getattr(core, "_noisy", True) or getattr(core, "_gust_filter", 1) is not None
+                or getattr(core, "_act_line", 1) is not None or getattr(core, "_sense_line", 1) is not None):
+            return None
+        if policy.dt != core.dt or policy.u_scale != core.command_scale_rad:
+            return None
+        try:
+            loop = cls._build(policy, core)
+        except (ValueError, IndexError, np.linalg.LinAlgError):
+            return None
+        if not loop.stable or loop._Ti is None or not loop._matches(policy, core):
+            return None
+        return loop
+
+    @classmethod
+    def _build(cls, policy, core):
+        n, pd = core.n, policy.dyn
+        K, L = np.asarray(policy.K, float), policy.L
+        names = core.observation_names
+        cols = {s: i for i, s in enumerate(core.state_names)}
+        cols.update({"delta_t": n, "delta_a": n + 1})
+        nd = 0 if L is None else pd.n
+        m = n + 2 + nd
+        O = np.zeros((len(names), m))  # obs = O s
+        for r, name in enumerate(names):
+            O[r, cols[name]] = 1.0
+        if L is None:  # the design model's states read from the observation
+            Xh = O[[names.index(s) for s in pd.state_names]]
+        else:
+            Xh = np.eye(nd, m, n + 2)
+        idx = list(core.input_indices)
+        G = np.zeros((2, m))  # command (rad) = G s
+        G[idx] = -K @ Xh
+        Phi, G0, G1 = core.dyn.discretize(core.dt)
+        X1 = np.zeros((n, m))
+        X1[:, :n], X1[:, n:n + 2] = Phi, G0
+        X1 += G1 @ G
+        M = np.zeros((m, m))
+        M[:n], M[n:n + 2] = X1, G
+        if L is not None:
+            D = O[[names.index(s) for s in ("delta_t", "delta_a", "beta", "p", "r", "phi")]]  # (δ, y)
+            Pe, E0, E1 = foh_discretize(pd.A - np.asarray(L) @ np.eye(4, nd), np.hstack([pd.B, L]), core.dt)
+            M[n + 2:] = Pe @ Xh + E0 @ D + E1 @ D[:, :n + 2] @ M[:n + 2]
+        A_lim, b_lim = [], []
+        for i, j in enumerate(idx):  # the action stays inside ±1
+            A_lim.append(K[i] @ Xh)
+            b_lim.append(core.command_scale_rad)
+        move = np.broadcast_to(core.actuators.rate_rad_s * core.dt, (2,))
+        for j in range(2):  # the rate limit stays inactive
+            if math.isfinite(move[j]):
+                A_lim.append(G[j] - np.eye(1, m, n + j)[0])
+                b_lim.append(move[j])
+        for i in range(4):  # no departure (the envelope, or the model's validity without it)
+            A_lim.append(np.eye(1, m, i)[0])
+            b_lim.append(core._limits[0][i])
+        box_rows = []
+        for i, lim in enumerate(np.radians([RECOVERY["beta_deg"], RECOVERY["p_dps"], RECOVERY["r_dps"]])):
+            box_rows.append(len(A_lim))
+            A_lim.append(np.eye(1, m, i)[0])
+            b_lim.append(lim)
+        B = core.dyn.B[:, idx]
+        return cls(M, n, np.array(A_lim), np.array(b_lim), np.array(box_rows), None if L is None else slice(n + 2, m),
+                   core.dyn.A, B, core.actuators.max_rad[idx])
+
+    def joint(self, core, state) -> np.ndarray:
+        """s (N, m) of the rows of ``core`` whose policy returned ``state`` at this period."""
+        x, d = core.x, core.delta
+        if self._xhat_cols is None:
+            return np.hstack([x, d])
+        xhat = state[0]
+        return np.hstack([x, d, xhat])
+
+    def _matches(self, policy, core, steps: int = 12) -> bool:
+        """Whether M reproduces the real code's flight of a few small (unsaturated) starts."""
+        rng = np.random.default_rng(0)
+        X = np.zeros((4, core.n))
+        X[:, :4] = rng.uniform(-1, 1, (4, 4)) * 1e-3 * np.radians([1.0, 2.0, 2.0, 1.0])
+        X[:, 4:] = rng.uniform(-1, 1, (4, core.n - 4)) * 1e-5
+        obs = core.reset(X)
+        state, start, prev = None, np.ones(4, bool), None
+        try:
+            for _ in range(steps):
+                act, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+                start = np.zeros(4, bool)
+                if self._xhat_cols is not None and not (isinstance(state, tuple) and np.shape(state[0]) == (4, self.M.shape[0] - self.n - 2)):
+                    return False
+                S = self.joint(core, state)
+                if prev is not None:
+                    err = np.abs(S - prev @ self.M.T).max()
+                    if not err <= 1e-6 * np.abs(prev).max():
+                        return False
+                prev = S
+                obs = core.step(np.asarray(act, dtype=float).reshape(4, core.act_dim))[0]
+        except (ValueError, TypeError, IndexError):
+            return False
+        return True
+
+    def certified(self, S: np.ndarray, box: bool = False) -> np.ndarray:
+        """(N,) bool: the states S (N, m) whose whole future is linear (class docstring); with
+        ``box``, also inside the recovery box at every future sample."""
+        W = S @ self._Ti.T
+        wn = np.stack([np.linalg.norm(W[:, g], axis=1) for g in self._groups], axis=1)
+        bound = wn @ self._C.T <= (1.0 - CERT_MARGIN) * self._b_lim
+        if not box:
+            bound = np.delete(bound, self._box, axis=1)
+        return bound.all(axis=1)
+
+    def propagate(self, S: np.ndarray, steps: int) -> np.ndarray:
+        """M^steps s for every row of S (N, m)."""
+        return S @ np.linalg.matrix_power(self.M, int(steps)).T
+
+    def outside(self, x: np.ndarray) -> np.ndarray:
+        """(N,) bool: plant states x (N, n) outside the amplitude-only controllable region (class
+        docstring); all false for a stable plant."""
+        if self._support is None:
+            self._support = support_region(*self._plant)
+        sub, C, h = self._support
+        if sub.dim == 0:
+            return np.zeros(len(x), dtype=bool)
+        return np.any((x @ sub.W) @ C.T > (1.0 + CERT_MARGIN) * h, axis=1)
+
+
+def _task_fast(policy, core, X, H, estimator_start):
+    """``task`` mask of :func:`attraction_mask` with rows settled as soon as their end is known:
+    departed (never successful), or certified inside the recovery box for ever
+    (:meth:`LinearClosedLoop.certified` with ``box``), whose success at H is then whether their
+    stay in the box, begun at :attr:`BatchedLatDir.box_entry_step`, has lasted the hold time."""
+    loop = LinearClosedLoop.of(policy, core)
+    K_end = round(H / core.dt)
+    hold = math.ceil(RECOVERY["hold_s"] / core.dt - 1e-9)
+    verdict, known = np.zeros(len(X), bool), np.zeros(len(X), bool)
+
+    def decide(k, rows, obs, state):
+        settled = core.done.copy()
+        if loop is not None and k >= 1:  # (at k = 0 the estimator may have been shown a zeroed observation)
+            ok = loop.certified(loop.joint(core, state), box=True) & ~settled
+            new = ok & ~known[rows]
+            verdict[rows[new]] = core.box_entry_step[new] <= K_end - hold
+            settled |= ok
+        known[rows[settled]] = True
+        return settled
+
+    rows, result, _ = fly_decided(policy, core, X, H, decide, estimator_start=estimator_start,
+                                  check_every=CHECK_EVERY)
+    if len(rows) and result is not None:
+        verdict[rows] = result[4]["is_success"]
+    return verdict
+
+
+def _convergence_fast(policy, core, X, H, estimator_start, P):
+    """``convergence`` mask of :func:`attraction_mask` with rows settled early: departed (not
+    converged), outside the controllable region (:meth:`LinearClosedLoop.outside`: not
+    converged), or certified linear for ever, whose states at H − τ and H are then M^j s exactly
+    (:meth:`LinearClosedLoop.propagate`) and judged by :func:`converged` as the flown ones are."""
+    loop = LinearClosedLoop.of(policy, core)
+    N, n = X.shape
+    K_end = round(H / core.dt)
+    k_before = round((H - H / HORIZON_FACTOR) / core.dt)  # the sample at H − τ
+    verdict, known = np.zeros(N, bool), np.zeros(N, bool)
+    x_before = np.full((N, n), np.nan) if k_before > 0 else np.array(X, dtype=float)
+
+    def decide(k, rows, obs, state):
+        settled = core.done.copy()
+        if loop is not None:
+            settled |= loop.outside(core.x)
+            if k >= 1:  # (at k = 0 the estimator may have been shown a zeroed observation)
+                ok = ~settled & loop.certified(loop.joint(core, state))
+                new = ok & ~known[rows]
+                if new.any():
+                    S = loop.joint(core, state)[new]
+                    x_end = loop.propagate(S, K_end - k)[:, :n]
+                    xb = loop.propagate(S, k_before - k)[:, :n] if k <= k_before else x_before[rows[new]]
+                    verdict[rows[new]] = _converged(np.zeros(len(S), bool), state_norm(x_end), xb, x_end, P)
+                settled |= ok
+        known[rows[settled]] = True
+        return settled
+
+    def after_step(k, rows, result):
+        if k + 1 == k_before:
+            x_before[rows] = result[4]["state"]
+
+    rows, result, steps = fly_decided(policy, core, X, H, decide, estimator_start=estimator_start,
+                                      check_every=CHECK_EVERY, after_step=after_step)
+    if len(rows) and result is not None:
+        x_end, dep = result[4]["state"], result[2]
+        xb = x_before[rows]
+        verdict[rows] = _converged(dep, state_norm(x_end), xb, x_end, P)
+    return verdict
 
 
 def attraction_mask(policy, core, sl: Slice, criterion: str = "convergence", *,
                     estimator_start: str = "measured", horizon_s: float | None = None,
-                    return_horizon: bool = False):
+                    return_horizon: bool = False, fast: bool = True):
     """Which lattice points the saturated closed loop of ``policy`` brings home.
 
     Parameters
@@ -340,6 +620,13 @@ def attraction_mask(policy, core, sl: Slice, criterion: str = "convergence", *,
         Flight time, s. Default: 30 s (``task``) or :func:`convergence_horizon`.
     return_horizon : bool
         Also return the flight time used, s.
+    fast : bool
+        Settle rows as soon as their class is known and drop them from the batch
+        (:func:`highalpha_env.rollout.fly_decided`): departed rows; for a linear policy on a
+        linear plant (:class:`LinearClosedLoop`) also rows certified to stay in the linear
+        region for ever, whose end is then computed exactly, and (``convergence``) rows outside
+        the controllable region. The same classes as ``fast=False``, which flies every row
+        for the whole horizon (``tests/test_regions_fast.py`` compares both).
 
     Returns
     -------
@@ -353,7 +640,14 @@ def attraction_mask(policy, core, sl: Slice, criterion: str = "convergence", *,
     X = sl.points(core.state_names, core.dyn)
     if criterion == "task":
         H = EPISODE_S if horizon_s is None else float(horizon_s)
-        mask = fly(policy, core, X, H, estimator_start=estimator_start).success
+        if fast:
+            mask = _task_fast(policy, core, X, H, estimator_start)
+        else:
+            mask = fly(policy, core, X, H, estimator_start=estimator_start).success
+    elif fast:
+        H = convergence_horizon(policy, core) if horizon_s is None else float(horizon_s)
+        mask = _convergence_fast(policy, core, X, H, estimator_start,
+                                 lyapunov_matrix(policy, core.dyn, core.input_indices))
     else:
         H = convergence_horizon(policy, core) if horizon_s is None else float(horizon_s)
         k_before = round((H - H / HORIZON_FACTOR) / core.dt) - 1  # after step k the time is (k + 1) dt
