@@ -5,13 +5,19 @@ A 101 × 101 (β, p) slice with the LQR + Kalman estimator (unsteady model, α0 
 evaluated on the whole lattice at once), by both criteria: ``task`` (30 s of flight, the
 envelope, Bryson LQR as before) and ``convergence`` (the paper's minimum-energy LQR, flown
 10 × its slowest closed-loop time constant with no envelope, developed-sideslip starts in the
-auto window: the defaults of ``highalpha regions``). Targets: the task map ≤ 1.5 s, the
-convergence map ≤ 4 × the task map. Wall and CPU (process) times are both reported: on a
-shared machine the CPU time is the figure to compare. The per-point reference is what a user
-would write without the batch: for each point, ``scipy.integrate.solve_ivp`` over each control
-period with the same actuator and estimator code, timed on a subsample in the same run.
+auto window: the defaults of ``highalpha regions``).
 
-    python benchmarks/region_speed.py --json
+Each map is timed twice in the same run: ``fast`` (the default of ``attraction_mask``: rows
+leave the batch once their class is known, :class:`~highalpha_env.analysis.regions.LinearClosedLoop`)
+and ``full`` (``fast=False``: every row flown for the whole horizon), and the two masks are
+compared point by point (``masks_equal``). Targets: the fast task map ≤ 1.5 s, the fast
+convergence map ≤ 4 × the fast task map (CPU). Wall and CPU (process) times are both
+reported: on a shared machine the CPU time is the figure to compare. The per-point reference
+is what a user would write without the batch: for each point, ``scipy.integrate.solve_ivp``
+over each control period with the same actuator and estimator code, timed on a subsample in
+the same run (against the full task map, the batch without early settling).
+
+    python benchmarks/region_speed.py --json [--no-full]
 """
 
 from __future__ import annotations
@@ -47,25 +53,34 @@ def per_point(core, policy, x0, duration_s=30.0):
     return x
 
 
+def timed(fn):
+    """(result, wall s, CPU s) of ``fn()``."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - t0, time.process_time() - c0
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--grid", type=int, default=101)
     ap.add_argument("--subsample", type=int, default=5, help="points timed with the per-point loop")
+    ap.add_argument("--no-full", action="store_true", help="skip the full-horizon references (fast maps only)")
     a = ap.parse_args()
     core = make_core("unsteady", 40.0)
     policy = LQRPolicy(core, weights="bryson")
     sl = Slice.make("beta,p", None, a.grid)
-    t0, c0 = time.perf_counter(), time.process_time()
-    att = attraction_mask(policy, core, sl, "task")
-    t_batch, c_batch = time.perf_counter() - t0, time.process_time() - c0
     conv_core = make_core("unsteady", 40.0, envelope=False)
     conv_pol = make_controller("lqr", conv_core)
     csl = Slice.make("beta,p", auto_bounds(conv_core.dyn, "beta,p", lag_start="quasi-steady"), a.grid,
                      conv_core.state_names, "quasi-steady")
-    t0, c0 = time.perf_counter(), time.process_time()
-    catt, H = attraction_mask(conv_pol, conv_core, csl, "convergence", return_horizon=True)
-    t_conv, c_conv = time.perf_counter() - t0, time.process_time() - c0
+    maps = {}
+    for fast in (True, False) if not a.no_full else (True,):
+        key = "fast" if fast else "full"
+        maps["task", key] = timed(lambda: attraction_mask(policy, core, sl, "task", fast=fast))
+        maps["convergence", key] = timed(lambda: attraction_mask(conv_pol, conv_core, csl, "convergence",
+                                                                 fast=fast, return_horizon=True))
+    H = maps["convergence", "fast"][0][1]
     X = sl.points(core.state_names)
     idx = np.random.default_rng(0).choice(len(X), a.subsample, replace=False)
     single = make_core("unsteady", 40.0)
@@ -74,16 +89,33 @@ def main():
     for i in idx:
         per_point(single, pol1, X[i])
     t_loop = (time.perf_counter() - t0) / a.subsample
-    out = {"grid": a.grid, "points": len(X), "duration_s": 30.0,
-           "batched_total_s": round(t_batch, 3), "batched_per_point_ms": round(1e3 * t_batch / len(X), 4),
-           "solve_ivp_per_point_s": round(t_loop, 3),
-           "speedup": round(t_loop / (t_batch / len(X)), 1),
-           "attraction_fraction": float(att.mean()), "batched_cpu_s": round(c_batch, 3),
-           "convergence": {"horizon_s": H, "total_s": round(t_conv, 3), "cpu_s": round(c_conv, 3),
-                           "attraction_fraction": float(catt.mean()),
-                           "ratio_to_task_cpu": round(c_conv / c_batch, 2)},
-           "targets": {"speedup>=100": t_loop / (t_batch / len(X)) >= 100, "task<=1.5s": t_batch <= 1.5,
-                       "convergence<=4x_task_cpu": c_conv <= 4 * c_batch}}
+
+    def block(crit, key):
+        m, wall, cpu = maps[crit, key]
+        m = m[0] if crit == "convergence" else m
+        return {"total_s": round(wall, 3), "cpu_s": round(cpu, 3), "attraction_fraction": float(m.mean())}
+
+    task, conv = block("task", "fast"), block("convergence", "fast")
+    out = {"grid": a.grid, "points": len(X), "duration_s": 30.0, "horizon_s": H,
+           "task": task, "convergence": conv,
+           "convergence_to_task_cpu": round(conv["cpu_s"] / task["cpu_s"], 2),
+           "solve_ivp_per_point_s": round(t_loop, 3)}
+    ref = maps.get(("task", "full"))
+    if ref is not None:
+        out["task_full"], out["convergence_full"] = block("task", "full"), block("convergence", "full")
+        out["masks_equal"] = {"task": bool(np.array_equal(maps["task", "fast"][0], maps["task", "full"][0])),
+                              "convergence": bool(np.array_equal(maps["convergence", "fast"][0][0],
+                                                                 maps["convergence", "full"][0][0]))}
+        out["fast_speedup_cpu"] = {"task": round(out["task_full"]["cpu_s"] / task["cpu_s"], 1),
+                                   "convergence": round(out["convergence_full"]["cpu_s"] / conv["cpu_s"], 1)}
+        out["full_convergence_to_task_cpu"] = round(out["convergence_full"]["cpu_s"] / out["task_full"]["cpu_s"], 2)
+        per = out["task_full"]["total_s"] / len(X)
+        out["batched_per_point_ms"] = round(1e3 * per, 4)
+        out["speedup"] = round(t_loop / per, 1)  # the batch alone (full task map) vs the per-point loop
+    out["targets"] = {"task<=1.5s": task["cpu_s"] <= 1.5, "convergence<=4x_task_cpu": conv["cpu_s"] <= 4 * task["cpu_s"]}
+    if "speedup" in out:
+        out["targets"]["speedup>=100"] = out["speedup"] >= 100
+        out["targets"]["masks_equal"] = all(out["masks_equal"].values())
     print(json.dumps(out, indent=2) if a.json else out)
 
 

@@ -503,6 +503,14 @@ class LinearClosedLoop:
             return False
         return True
 
+    def limits(self, box: bool = False):
+        """(A, b): the limits |A s| ≤ b (one row each) under which the loop is linear; with
+        ``box`` also the recovery box's."""
+        keep = np.ones(len(self._b_lim), bool)
+        if not box:
+            keep[self._box] = False
+        return self._A_lim[keep], self._b_lim[keep]
+
     def certified(self, S: np.ndarray, box: bool = False) -> np.ndarray:
         """(N,) bool: the states S (N, m) whose whole future is linear (class docstring); with
         ``box``, also inside the recovery box at every future sample."""
