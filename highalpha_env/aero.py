@@ -347,8 +347,26 @@ class NonlinearLagSet:
                          any(self.lags[j].k0_band != 0.0 for j in js))
                         for js in groups.values()]
         self.has_attached_correction = any(g._fig7_att and g.att_beta != 0.0 for g in self.lags)
+        self._fused = self._fusion()
 
-    def rates_into(self, beta, cd, out, scale: float = 1.0):
+    def _fusion(self):
+        """Constants of the fused evaluation (:meth:`_rates_fused`), or None where it does not apply:
+        it needs one group (every lag with the same ψ₁, ψ₂, τ ratio and band) and one static
+        vortex shape (the same c₃ and saturation s), as the aircraft tables give."""
+        lags = self.lags
+        if len(self._groups) != 1 or len({(g.cubic, g.sat) for g in lags}) != 1:
+            return None
+        first = lags[0]
+        if first.band1 > first.band2:
+            return None
+        col = lambda v: np.array(v, dtype=float)[:, None]  # noqa: E731  (L, 1): one row per lag
+        return {"scale": col([g._bd_sat if g._has_sat else g.beta_d for g in lags]),
+                "tau1": col([g.tau1 for g in lags]),
+                "const": [(j, g) for j, g in enumerate(lags) if g._has_k0 or g._has_k2 or g._has_k3],
+                "band": [(j, g) for j, g in enumerate(lags) if g._has_band],
+                "att": [(j, g) for j, g in enumerate(lags) if g._fig7_att and g.att_beta != 0.0]}
+
+    def rates_into(self, beta, cd, out, scale: float = 1.0, abs_beta=None):
         """dC_d/dt̂ / ``scale`` of every lag into ``out[:, j]``; returns C_att's nonlinear part per lag.
 
         Parameters
@@ -362,12 +380,17 @@ class NonlinearLagSet:
         scale : float
             Divides the rates (b/2V in s, for rates per s).
 
+        abs_beta : (N,) array, optional
+            |β|, if at hand.
+
         Returns
         -------
         list
             Per lag, C_att(β) − C_β,att β (the Fig. 7 correction, (N,)) or None where it is zero.
         """
-        a = np.abs(beta)
+        a = np.abs(beta) if abs_beta is None else abs_beta
+        if self._fused is not None:
+            return self._rates_fused(beta, a, cd, out, scale)
         bb = beta * beta
         corr = [None] * len(self.lags)
         for first, js, tau, att, band, signed, centred in self._groups:
@@ -379,6 +402,109 @@ class NonlinearLagSet:
                 np.divide(g._rate(dC, t), scale, out=out[:, j])
                 if g._fig7_att and g.att_beta != 0.0 and t[4] is not None:
                     corr[j] = g._att_gain * t[4]
+        return corr
+
+    def _rates_fused(self, beta, a, cd, out, scale):
+        """:meth:`rates_into` in fewer, larger NumPy calls, with every element computed by the same
+        operations in the same order as :meth:`NonlinearLag.evaluate` (so the same numbers, bit
+        for bit): the smoothsteps of Fig. 7's τ/C_att and of the band weight as one (2, N)
+        polynomial, the static vortex part tanh((β + c₃β³)/s) once for all lags (they share
+        c₃ and s) and each lag's C_β,d s times it, and the lag rows as one (L, N) array. For
+        N ~ 10³ every NumPy call costs about as much as its arithmetic, so the count of calls
+        is the cost (4 per RK4 step: 4 evaluations)."""
+        first, f = self.lags[0], self._fused
+        _, _, tau, att, band, signed, centred = self._groups[0]
+        amax = float(a.max(initial=0.0))
+        tau, att = tau and amax > first.psi1, att and amax > first.psi1  # (else g = 1, q = 0: left out)
+        band = band and amax > first.band1 - first.ramp
+        g = W = sgW = sgcW = q = None
+        if tau or att or band:
+            # smoothstep arguments, one row each: Fig. 7's s = (|β| − ψ₁)/(ψ₂ − ψ₁) and the distance
+            # into the band / ramp (see _sideslip_terms), clipped to [0, 1]
+            U = np.empty((int(tau or att) + int(band), len(a)))
+            if tau or att:
+                np.subtract(a, first.psi1, out=U[0])
+                U[0] *= first._inv_d
+            if band:
+                w = U[-1]
+                np.subtract(first.band2 + first.ramp, a, out=w)
+                np.minimum(w, a - (first.band1 - first.ramp), out=w)
+                w *= 1.0 / first.ramp
+            np.maximum(U, 0.0, out=U)
+            np.minimum(U, 1.0, out=U)
+            U2 = U * U
+            if tau or band:
+                P = 6.0 * U  # smoothstep s³(10 − 15s + 6s²), as _smoothstep_unit and _sideslip_terms
+                P -= 15.0
+                P *= U
+                P += 10.0
+                P *= U2
+                P *= U
+            if tau:
+                S = P[0]
+                S *= first._dtau
+                S += 1.0
+                g = np.divide(1.0, S, out=S)
+            if att:
+                s, s2 = U[0], U2[0]
+                q = s - 3.0  # smoothstep_integral, as in _sideslip_terms
+                q *= s
+                q += 2.5
+                q *= s2
+                q *= s2
+                q *= first.psi2 - first.psi1
+                q += np.maximum(a - first.psi2, 0.0)
+                np.copysign(q, beta, out=q)  # = q sign β: q ≥ 0
+            if band:
+                W = P[-1]
+                if g is not None:
+                    W *= g
+                if signed:
+                    sgW = np.sign(beta) * W
+                    if centred:
+                        c = smoothstep(a, first.band1, first.band2)
+                        c *= -2.0
+                        c += 1.0
+                        sgcW = c
+                        sgcW *= sgW
+        phi = first.cubic * (beta * beta)  # static_delta, shared: the same c₃ and s for every lag
+        phi += 1.0
+        phi *= beta
+        if first._has_sat:
+            phi /= first.sat
+            np.tanh(phi, out=phi)
+        dC = f["scale"] * phi  # (L, N): ΔC = C_st − C_att − C_d per lag
+        dC -= cd.T
+        if g is None:
+            r = dC / f["tau1"]
+        else:
+            r = dC * g
+            r /= f["tau1"]
+        for j, lag in f["const"]:
+            d = dC[j]
+            if lag._has_k0:
+                r[j] += lag.k0
+            if lag._has_k2:
+                r[j] += lag.k2 * d * d
+            if lag._has_k3:
+                r[j] += lag.k3 * d * d * d
+        if W is not None:
+            for j, lag in f["band"]:
+                d = dC[j]
+                if lag.k0_band != 0.0:
+                    r[j] += lag.k0_band * sgcW
+                u = lag.k3_band * W
+                u *= d
+                if lag.k2_band != 0.0:
+                    u += lag.k2_band * sgW
+                u *= d
+                u *= d
+                r[j] += u
+        np.divide(r.T, scale, out=out)
+        corr = [None] * len(self.lags)
+        if q is not None:
+            for j, lag in f["att"]:
+                corr[j] = lag._att_gain * q
         return corr
 
 

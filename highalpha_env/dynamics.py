@@ -216,7 +216,6 @@ class LateralDynamics:
     def _rhs(self, x, u):
         dx = x @ self._A_rhs.T + u @ self.B.T
         if self._nl:
-            self._check_beta(x[:, 0])
             cols = self._lag_cols
             self._nonlinear_rates(x[:, 0], x[:, cols], dx)
         return dx
@@ -225,8 +224,12 @@ class LateralDynamics:
         """Into ``dx`` (N, n): the lag rows (eq. 6, 1/s) and, added, C_att(β)'s nonlinear part.
 
         ``beta`` (N,), ``cd`` (N, L) the lag states; ``dx`` holds the linear part x Aᵀ + u Bᵀ.
+        Raises :class:`SideslipRangeError` first, evaluating nothing, if a β is outside the tables.
         """
-        corr = self._nl_stacked.rates_into(beta, cd, dx[:, self._lag_cols], self._hat)
+        ab = np.abs(beta)
+        if ab.max(initial=0.0) > self._beta_max:
+            self._check_beta(beta)
+        corr = self._nl_stacked.rates_into(beta, cd, dx[:, self._lag_cols], self._hat, abs_beta=ab)
         if self._G is not None:
             for j, e in enumerate(corr):
                 if e is not None:
@@ -280,8 +283,8 @@ class Stepper:
     over 1 s from β = 14° at 32.5° the state differs from a 1e-11 solve_ivp by 7e-5 at dt = 0.02 s
     and 3e-6 at 0.01 s, fourth order). Like :meth:`LateralDynamics.rhs`, a stage
     whose sideslip lies outside the nonlinear model's tables raises
-    :class:`SideslipRangeError` (the state itself is checked before the step, the three
-    intermediate stages once after it: the message names the first offending stage's row).
+    :class:`SideslipRangeError` (each stage is checked before it is evaluated: the message
+    names the first offending stage's row).
 
     How (for small batches, where each NumPy call costs ~0.5 µs whatever its size): the
     work is done by :meth:`_advance` on one stacked array ``z = [x | u0 | u1]``. Linear:
@@ -331,7 +334,8 @@ class Stepper:
             return np.matmul(z, self._M, out=out)
         dyn, n, N = self.dyn, self._n, len(z)
         x, u0, u1 = z[:, :n], z[:, n:n + 2], z[:, n + 2:]
-        dyn._check_beta(z[:, 0])  # stage 1 is the state itself: nothing is evaluated outside the tables
+        # each stage's sideslip is checked before it is evaluated (_nonlinear_rates): nothing is
+        # evaluated outside the tables, and the error names the first offending stage's row
         if self._scratch is None or self._scratch[2].shape[0] != N:
             # stage points S[i] = [x_s | u_s], stage derivatives K[i] = k_i, a temporary:
             # column-major views (see above), kept between calls (nothing returned refers to
@@ -351,10 +355,6 @@ class Stepper:
             dyn._nonlinear_rates(s[:, 0], s[:, cols], k)
             if i < 3:
                 np.add(x, np.multiply(k, self._offsets[i], out=tmp), out=S[i + 1, :, :n])
-        beta = S[1:, :, 0]
-        if np.abs(beta).max(initial=0.0) > dyn._beta_max:
-            for j in range(3):  # the first stage out of range, as a stage-by-stage check reports it
-                dyn._check_beta(beta[j])
         acc = np.add(K[1], K[2], out=tmp)  # x1 = x + (h/6)(k1 + 2 k2 + 2 k3 + k4)
         acc *= 2.0
         acc += K[0]

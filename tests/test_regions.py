@@ -107,24 +107,44 @@ def test_nothing_converges_from_outside_in_the_sudden_sideslip_convention():
         assert outside_count(att, ctrl, GRID) == 0, name
 
 
-def test_P4_lqr_covers_the_derivative_models_region_and_the_observer_loses_some(core, masks):
+@pytest.fixture(scope="module")
+def derivative_maps():
+    """The derivative model (state measured, no estimator) in its own auto window (the region's
+    extent, clipped to where the model is valid: β ±90°, the rates of ``rate_limits_valid``)."""
+    d = make_core("derivative", 40.0, envelope=False)
+    out = {}
+    for sl in ("beta,p", "beta,r"):
+        s = Slice.make(sl, auto_bounds(d.dyn, sl), GRID, d.state_names, "zero")
+        out[sl] = {"slice": s, "ctrl": controllable_mask(d.dyn, s, "tv,aileron", True),
+                   "lqr": attraction_mask(make_controller("lqr", d), d, s, "convergence")}
+    return out
+
+
+def test_P4_lqr_covers_the_derivative_models_region_beta_p(core, masks, derivative_maps):
     """Paper: with the state measured (derivative model, no estimator) the LQR covers the
     controllable region (≥ 95 %); the unsteady model, whose lag states the Kalman estimator
     must reconstruct, covers less.
 
-    Both models on the same states: the unsteady model's window (β ±17°, p ±324°/s). The
-    derivative model's region (β ±4900°, p ±19 000°/s) fills it, so this is the LQR's
-    attraction over the whole window, which can fail (Bryson's LQR converges from 71 % of the
-    derivative model's (β, r) window). In the derivative model's own auto window the LQR
-    misses the |p| > 10⁴ °/s edge of its region (README)."""
-    d = make_core("derivative", 40.0, envelope=False)
-    s = masks["beta,p"]["slice"]
-    ctrl_d = controllable_mask(d.dyn, s, "tv,aileron", True)
-    att_d = attraction_mask(make_controller("lqr", d), d, s, "convergence")
-    cover_d = coverage(att_d, ctrl_d)
-    cover_u = coverage(masks["beta,p"]["lqr"], masks["beta,p"]["ctrl"])
+    (β, p): the derivative model's region reaches |p| ≈ 19 000°/s (p̂ ≈ 35), beyond the
+    validity clip (468°/s): it fills its valid window, the boundary cannot be in the picture,
+    and the coverage is the LQR's attraction over the whole window (which can fail: in the
+    (β, r) window Bryson's LQR covers 41 % of the region)."""
+    m = derivative_maps["beta,p"]
+    assert m["ctrl"].all()
+    cover_d = coverage(m["lqr"], m["ctrl"])
     assert cover_d >= 0.95
-    assert cover_u < cover_d
+    assert coverage(masks["beta,p"]["lqr"], masks["beta,p"]["ctrl"]) < cover_d
+
+
+@pytest.mark.xfail(strict=True, reason="P4 fails in (β, r): the derivative model's LQR covers 88 % of its "
+                                       "region (21 × 21; 86.6 % on 41 × 41), missing a band at its edge (README)")
+def test_P4_lqr_covers_the_derivative_models_region_beta_r(derivative_maps):
+    """(β, r): the derivative model's region is bounded inside its valid window (|r| ≈ 425°/s
+    at β = 0, the window ±537°/s), so the boundary is in the picture and the coverage means
+    what the paper says. The paper's ≥ 95 % does not hold here (xfail, strict: a fix shows)."""
+    m = derivative_maps["beta,r"]
+    assert 0.2 < m["ctrl"].mean() < 0.9
+    assert coverage(m["lqr"], m["ctrl"]) >= 0.95
 
 
 def test_convergence_class_is_stable_when_the_horizon_doubles(core, masks):

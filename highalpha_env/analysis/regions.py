@@ -58,6 +58,23 @@ AUTO_FACTOR = 1.3
 #: angles of an ``auto`` window stay within ±90°: beyond it β and φ leave the range where the
 #: lateral equations (small-angle gravity and side-force terms, eq. 8) describe any aircraft
 ANGLE_LIMIT_DEG = 90.0
+
+
+def rate_limits_valid(dyn: LateralDynamics) -> dict:
+    """The rates (deg/s) beyond which no aerodynamic model linear in p̂ = pb/2V, r̂ = rb/2V
+    (eq. 9–11) describes the wing: the ``auto`` window's clip on p and r.
+
+    A roll rate p adds the helix angle p̂ = pb/2V (rad) to the incidence of the wing tips (a
+    strip at span station y sees ±p y/V); at |p̂| = 90° − α0 the downgoing tip meets the flow
+    at 90°, flat on, where the derivative C_l,p (and every lift-based term) has lost its
+    meaning, whatever the tables hold at α0. A yaw rate r changes the tips' airspeed by the
+    fraction r̂ = rb/2V; at |r̂| = 1 the retreating tip has none. So |p| ≤ (π/2 − α0) 2V/b and
+    |r| ≤ 2V/b; at α0 = 40° (V = 46.8 m/s, b = 10 m) 468°/s and 537°/s, above the unsteady
+    model's whole controllable region (≤ 250°/s) and far below the derivative model's extent
+    along p (≈ 19 000°/s, p̂ ≈ 35: a region bounded only by where the model stops).
+    """
+    V, b = dyn.fc.V, dyn.aircraft.span_m
+    return {"p": math.degrees((math.pi / 2 - dyn.fc.alpha) * 2 * V / b), "r": math.degrees(2 * V / b)}
 #: :func:`converged`: radius of the ball of trim, in :func:`highalpha_env.rollout.state_norm`
 #: units (1 = one departure limit): 0.25° of β, 1.2°/s of p, 0.6°/s of r, 0.6° of φ — below
 #: one lattice cell of any map here and well inside the env's recovery box (1°, 2°/s)
@@ -216,10 +233,10 @@ def auto_bounds(dyn: LateralDynamics, names, inputs: str = "tv,aileron", rate_li
 
     Along each axis (the other slice state zero) the window is ``factor`` × the region's
     extent (:func:`.controllability.axis_extent`, in the ``lag_start`` convention), clipped
-    to where the model is valid: angles within ±:data:`ANGLE_LIMIT_DEG`, and β within the
-    tables' departure margin for a model with finite tables (the nonlinear one). Where the
-    region is unbounded (a stable system) or clipped, the window is that limit or the
-    departure envelope.
+    to where the model is valid: angles within ±:data:`ANGLE_LIMIT_DEG`, rates within
+    :func:`rate_limits_valid`, and β within the tables' departure margin for a model with
+    finite tables (the nonlinear one). Where the region is unbounded (a stable system) a
+    rate's window is the departure envelope.
 
     Returns
     -------
@@ -232,9 +249,10 @@ def auto_bounds(dyn: LateralDynamics, names, inputs: str = "tv,aileron", rate_li
     for n in names:
         ext = math.degrees(axis_extent(region, dyn, n, LAG_STARTS[_check("lag_start", lag_start, tuple(LAG_STARTS))],
                                        cap=1e3)) if region.sub.dim else math.inf
-        lim = math.inf
         if UNIT[n] == "deg":
             lim = ANGLE_LIMIT_DEG
+        else:  # a rate: the validity clip where the region is bounded, else the envelope (below)
+            lim = rate_limits_valid(dyn)[n] if math.isfinite(ext) else math.inf
         if n == "beta" and math.isfinite(dyn.aero.beta_max()):
             lim = min(lim, DEPARTURE["beta_deg"])
         half = min(factor * ext, lim)
