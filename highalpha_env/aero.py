@@ -366,7 +366,7 @@ class NonlinearLagSet:
                 "band": [(j, g) for j, g in enumerate(lags) if g._has_band],
                 "att": [(j, g) for j, g in enumerate(lags) if g._fig7_att and g.att_beta != 0.0]}
 
-    def rates_into(self, beta, cd, out, scale: float = 1.0, abs_beta=None):
+    def rates_into(self, beta, cd, out, scale: float = 1.0, abs_beta=None, abs_max=None):
         """dC_d/dt̂ / ``scale`` of every lag into ``out[:, j]``; returns C_att's nonlinear part per lag.
 
         Parameters
@@ -382,6 +382,8 @@ class NonlinearLagSet:
 
         abs_beta : (N,) array, optional
             |β|, if at hand.
+        abs_max : float, optional
+            max |β| of the batch (with ``abs_beta``), if at hand.
 
         Returns
         -------
@@ -390,7 +392,7 @@ class NonlinearLagSet:
         """
         a = np.abs(beta) if abs_beta is None else abs_beta
         if self._fused is not None:
-            return self._rates_fused(beta, a, cd, out, scale)
+            return self._rates_fused(beta, a, cd, out, scale, abs_max)
         bb = beta * beta
         corr = [None] * len(self.lags)
         for first, js, tau, att, band, signed, centred in self._groups:
@@ -404,7 +406,7 @@ class NonlinearLagSet:
                     corr[j] = g._att_gain * t[4]
         return corr
 
-    def _rates_fused(self, beta, a, cd, out, scale):
+    def _rates_fused(self, beta, a, cd, out, scale, amax=None):
         """:meth:`rates_into` in fewer, larger NumPy calls, with every element computed by the same
         operations in the same order as :meth:`NonlinearLag.evaluate` (so the same numbers, bit
         for bit): the smoothsteps of Fig. 7's τ/C_att and of the band weight as one (2, N)
@@ -414,7 +416,7 @@ class NonlinearLagSet:
         is the cost (4 per RK4 step: 4 evaluations)."""
         first, f = self.lags[0], self._fused
         _, _, tau, att, band, signed, centred = self._groups[0]
-        amax = float(a.max(initial=0.0))
+        amax = float(a.max(initial=0.0)) if amax is None else amax
         tau, att = tau and amax > first.psi1, att and amax > first.psi1  # (else g = 1, q = 0: left out)
         band = band and amax > first.band1 - first.ramp
         g = W = sgW = sgcW = q = None

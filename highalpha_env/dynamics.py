@@ -227,9 +227,10 @@ class LateralDynamics:
         Raises :class:`SideslipRangeError` first, evaluating nothing, if a β is outside the tables.
         """
         ab = np.abs(beta)
-        if ab.max(initial=0.0) > self._beta_max:
+        amax = float(ab.max(initial=0.0))
+        if amax > self._beta_max:
             self._check_beta(beta)
-        corr = self._nl_stacked.rates_into(beta, cd, dx[:, self._lag_cols], self._hat, abs_beta=ab)
+        corr = self._nl_stacked.rates_into(beta, cd, dx[:, self._lag_cols], self._hat, abs_beta=ab, abs_max=amax)
         if self._G is not None:
             for j, e in enumerate(corr):
                 if e is not None:
