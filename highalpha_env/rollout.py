@@ -1,6 +1,7 @@
 """The one closed-loop rollout loop: any SB3-style policy flown on the batched core.
 
-Every closed-loop flight of the project goes through :func:`fly`: the attraction maps
+Every closed-loop flight of the project goes through :func:`fly` (or :func:`fly_decided`, the
+same loop for per-row verdicts): the attraction maps
 (:func:`highalpha_env.analysis.regions.attraction_mask`), the RL evaluation set, the DAgger
 rollouts of the imitation warm start, and the rerun recordings of ``eval.py``. One loop means
 one convention for the policy call, one effort figure and one success criterion.

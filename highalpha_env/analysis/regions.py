@@ -598,10 +598,11 @@ def _convergence_fast(policy, core, X, H, estimator_start, P):
         if loop is not None:
             settled |= loop.outside(core.x)
             if k >= 1:  # (at k = 0 the estimator may have been shown a zeroed observation)
-                ok = ~settled & loop.certified(loop.joint(core, state))
+                S = loop.joint(core, state)
+                ok = ~settled & loop.certified(S)
                 new = ok & ~known[rows]
                 if new.any():
-                    S = loop.joint(core, state)[new]
+                    S = S[new]
                     x_end = loop.propagate(S, K_end - k)[:, :n]
                     xb = loop.propagate(S, k_before - k)[:, :n] if k <= k_before else x_before[rows[new]]
                     verdict[rows[new]] = _converged(np.zeros(len(S), bool), state_norm(x_end), xb, x_end, P)
