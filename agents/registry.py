@@ -109,10 +109,10 @@ def make_controller(name: str, core, design_core=None):
                          f"design_core applies to {', '.join(CLASSICAL + SHIPPED)}")
     if name in SHIPPED or is_zip(name):
         from .rl.policy import load_policy, pretrained_path  # torch and SB3: only when asked for
-        if is_zip(name):
-            return load_policy(name)
         c = env_core(core if design_core is None else design_core)
-        return load_policy(pretrained_path(name, core_model_name(c), c.alpha_deg), name=name)
+        if is_zip(name):  # alpha0: where a policy scheduled over alpha0 builds its estimator
+            return load_policy(name, alpha0=c.alpha_deg)
+        return load_policy(pretrained_path(name, core_model_name(c), c.alpha_deg), name=name, alpha0=c.alpha_deg)
     module, cls, options = OPTIONAL[name]
     mod = importlib.import_module(module)
     return getattr(mod, cls)(core, **{k: getattr(mod, v) for k, v in options.items()})

@@ -43,6 +43,12 @@ _COMMON = {
     "wide_p_dps": 60.0,  # roll-rate half-width of the wide box, deg/s (the slice spans ±120)
     "episode_s": 15.0,   # training episode length, s (eval flights are 30 s); truncation is bootstrapped
     "normalize_reward": False,  # SB3 VecNormalize on the reward (training-time; nothing to ship)
+    # --- plants trained on (env side; agents.rl.task.TrainVecEnv, README "When the model is wrong") ---
+    "groups": 1,         # cores the n_envs rows are split into, each its own plant draw (a divisor of n_envs)
+    "redraw_every": 300,  # decisions between a group's plant draws (30 s: two episodes); a draw truncates its rows
+    "randomize": None,   # domain randomisation of the plant: None, "params", "suite" or a spec (task.randomize_spec);
+                         # the policy's estimator stays the nominal one
+    "alpha_range": None,  # [lo, hi] deg: each draw's alpha0 uniform in it, alpha0 a feature (a policy scheduled over alpha0)
     "net_arch": [64, 64],
     "activation": "relu",
 }
@@ -88,7 +94,8 @@ HYPERPARAMS = {
 HYPERPARAMS["ppo"]["normalize_reward"] = True  # PPO's value targets: the departure penalty is −210 (pilots)
 #: Keys that configure the environment side / the SB3 policy network rather than the algorithm.
 ENV_KEYS = ("n_stack", "stride", "features", "estimator", "action_repeat", "cost", "p_wide", "wide_p_dps", "episode_s",
-            "normalize_reward", "normalize_obs", "warm_start", "warm_start_log_std", "reward_scale", "success_bonus", "n_envs")
+            "normalize_reward", "normalize_obs", "warm_start", "warm_start_log_std", "reward_scale", "success_bonus", "n_envs",
+            "groups", "redraw_every", "randomize", "alpha_range")
 POLICY_KEYS = ("net_arch", "log_std_init", "activation", "ortho_init")
 ACTIVATIONS = ("tanh", "relu")
 

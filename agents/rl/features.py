@@ -21,6 +21,9 @@ _RIGID_SCALE = {"beta": math.radians(DEPARTURE["beta_deg"]), "p": math.radians(D
 #: Config keys of :meth:`ObsProcessor.config`; all are required by :meth:`ObsProcessor.from_config`.
 CONFIG_KEYS = ("observation_names", "n_stack", "stride", "features", "dt", "action_repeat", "obs_scale", "estimator",
                "feature_norm")
+#: Config keys added after policies were shipped, with the value that describes a policy whose
+#: JSON was written before the key existed (the feature did not exist then): no α0 feature.
+ADDED_CONFIG_KEYS = {"alpha0_feature": None}
 #: Keys of the ``estimator`` block (a steady-state Kalman estimator, :class:`agents.linear.KalmanEstimator`).
 ESTIMATOR_KEYS = ("design", "state_names", "A", "B", "L", "period_s")
 
@@ -48,6 +51,50 @@ def kalman_estimator_config(core, design: str = "lqr-bryson") -> dict:
                          "use features 'stack' or 'diff' without an estimator)")
     return {"design": design, "state_names": list(core.state_names), "A": pol.dyn.A.tolist(),
             "B": pol.dyn.B.tolist(), "L": pol.estimator.L.tolist(), "period_s": float(core.dt)}
+
+
+def check_alpha_range(alpha_range) -> tuple:
+    """``(lo, hi)`` (deg) of an α0 range ``[lo, hi]`` with lo < hi, both finite; else ValueError."""
+    try:
+        lo, hi = (float(v) for v in alpha_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"alpha_range = {alpha_range!r} must be [lo, hi] in deg") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"alpha_range = {alpha_range!r} must be [lo, hi] with lo < hi (deg)")
+    return lo, hi
+
+
+def alpha0_feature_value(alpha0: float, alpha_range) -> float:
+    """The α0 feature (2 α0 − lo − hi)/(hi − lo): −1 at lo, +1 at hi (α0 and the range in deg).
+
+    Raises
+    ------
+    ValueError
+        α0 outside the range: a policy scheduled over α0 has never seen it (no extrapolation).
+    """
+    lo, hi = check_alpha_range(alpha_range)
+    a = float(alpha0)
+    if not lo - 1e-9 <= a <= hi + 1e-9:
+        raise ValueError(f"alpha0 = {a:g} deg is outside the range [{lo:g}, {hi:g}] deg this policy was trained "
+                         "over; fly it inside that range (or train one over a range that holds it)")
+    return (2.0 * a - lo - hi) / (hi - lo)
+
+
+def scheduled_form(cfg: dict) -> dict:
+    """A processor config as a policy scheduled over α0 saves it: without what depends on the α0 flown.
+
+    The α0 of ``alpha0_feature`` becomes None and the estimator block keeps only its
+    ``design`` (with ``"schedule": "alpha0"``): :func:`agents.rl.policy.load_policy` rebuilds
+    both at the α0 of the core the policy flies. A config without an α0 feature is returned
+    as it is.
+    """
+    if cfg.get("alpha0_feature") is None:
+        return cfg
+    out = dict(cfg)
+    out["alpha0_feature"] = {"range": list(cfg["alpha0_feature"]["range"]), "alpha0": None}
+    if cfg["estimator"] is not None:
+        out["estimator"] = {"design": cfg["estimator"]["design"], "schedule": "alpha0"}
+    return out
 
 
 def obs_scale(observation_names, deflection_max_rad: float) -> np.ndarray:
@@ -102,6 +149,11 @@ class ObsProcessor:
         ``{"mean": (feature_dim,), "std": (feature_dim,), "clip": c}``: features are then
         ``clip((f − mean) / std, −c, c)``, the frozen statistics of SB3's ``VecNormalize`` the
         policy was trained behind (:meth:`with_feature_norm`); None: the features as they are.
+    alpha0_feature : dict or None
+        ``{"range": [lo, hi], "alpha0": a}`` (deg): the trim angle of attack the rows fly at,
+        appended as the last feature (before ``feature_norm``), normalised to
+        (2a − lo − hi)/(hi − lo) ∈ [−1, 1] over the range a policy scheduled over α0 was
+        trained on (:func:`alpha0_feature_value`). None: no such feature (a policy of one α0).
 
     Notes
     -----
@@ -112,7 +164,7 @@ class ObsProcessor:
 
     def __init__(self, observation_names, scale, dt: float, n_stack: int = 1, stride: int = 1,
                  features: str = "stack", action_repeat: int = 1, estimator: dict | None = None,
-                 feature_norm: dict | None = None):
+                 feature_norm: dict | None = None, alpha0_feature: dict | None = None):
         if features not in ("stack", "diff"):
             raise ValueError(f"features = {features!r}; allowed: 'stack', 'diff'")
         for key, v in (("action_repeat", action_repeat), ("n_stack", n_stack), ("stride", stride)):
@@ -135,6 +187,13 @@ class ObsProcessor:
         self.length = (self.n_stack - 1) * self.stride + 1  # samples kept
         self._pick = np.arange(self.length - 1, -1, -self.stride)  # newest first
         self.hist = None  # the history of reset/push (training wrapper)
+        self.alpha0_feature, self._alpha_z = None, None
+        if alpha0_feature is not None:
+            if not isinstance(alpha0_feature, dict) or set(alpha0_feature) != {"range", "alpha0"}:
+                raise ValueError(f"alpha0_feature must be None or a dict with range, alpha0 (deg); got {alpha0_feature!r}")
+            lo, hi = check_alpha_range(alpha0_feature["range"])
+            self._alpha_z = alpha0_feature_value(alpha0_feature["alpha0"], (lo, hi))
+            self.alpha0_feature = {"range": [lo, hi], "alpha0": float(alpha0_feature["alpha0"])}
         self.feature_norm = None
         if feature_norm is not None:
             if not isinstance(feature_norm, dict) or set(feature_norm) != {"mean", "std", "clip"}:
@@ -156,7 +215,7 @@ class ObsProcessor:
 
     @property
     def feature_dim(self) -> int:
-        return self.n_stack * self.obs_dim
+        return self.n_stack * self.obs_dim + (self.alpha0_feature is not None)
 
     # ------------------------------------------------------------ estimator (optional)
     def _make_estimator(self, cfg):
@@ -253,6 +312,8 @@ class ObsProcessor:
         if self.mode == "diff" and self.n_stack > 1:
             h = np.concatenate((h[:, :1], (h[:, :-1] - h[:, 1:]) / (self.stride * self.dt)), axis=1)
         f = h.reshape(len(h), -1)
+        if self._alpha_z is not None:
+            f = np.hstack([f, np.full((len(f), 1), self._alpha_z)])
         if self.feature_norm is not None:
             m, sd, c = self._fn
             f = np.clip((f - m) / sd, -c, c)
@@ -282,17 +343,24 @@ class ObsProcessor:
         return z / self.scale
 
     def config(self) -> dict:
-        """Everything :meth:`from_config` needs (saved as the ``policy`` block of a policy's JSON)."""
-        return {"observation_names": list(self.observation_names), "n_stack": self.n_stack,
-                "stride": self.stride, "features": self.mode, "dt": self.dt, "action_repeat": self.action_repeat,
-                "obs_scale": self.scale.tolist(), "estimator": self.estimator_config,
-                "feature_norm": self.feature_norm}
+        """Everything :meth:`from_config` needs (saved as the ``policy`` block of a policy's JSON;
+        ``alpha0_feature`` only when there is one, so a config of one α0 reads as before it existed)."""
+        cfg = {"observation_names": list(self.observation_names), "n_stack": self.n_stack,
+               "stride": self.stride, "features": self.mode, "dt": self.dt, "action_repeat": self.action_repeat,
+               "obs_scale": self.scale.tolist(), "estimator": self.estimator_config,
+               "feature_norm": self.feature_norm}
+        if self.alpha0_feature is not None:
+            cfg["alpha0_feature"] = dict(self.alpha0_feature)
+        return cfg
 
     @classmethod
     def from_config(cls, cfg: dict, where: str = "policy config") -> "ObsProcessor":
-        """The processor of a :meth:`config` dict; every key of :data:`CONFIG_KEYS` is required."""
+        """The processor of a :meth:`config` dict; every key of :data:`CONFIG_KEYS` is required (those
+        of :data:`ADDED_CONFIG_KEYS` may be absent from a config written before they existed)."""
         missing = [k for k in CONFIG_KEYS if k not in cfg]
         if missing:
             raise ValueError(f"{where}: missing {', '.join(missing)} (required: {', '.join(CONFIG_KEYS)})")
+        cfg = {**ADDED_CONFIG_KEYS, **cfg}
         return cls(cfg["observation_names"], cfg["obs_scale"], cfg["dt"], cfg["n_stack"], cfg["stride"],
-                   cfg["features"], cfg["action_repeat"], cfg["estimator"], cfg["feature_norm"])
+                   cfg["features"], cfg["action_repeat"], cfg["estimator"], cfg["feature_norm"],
+                   cfg["alpha0_feature"])

@@ -8,7 +8,12 @@ from pathlib import Path
 import numpy as np
 
 from .config import ALGOS, check_recorded_hyperparams
-from .features import ObsProcessor
+from .features import ObsProcessor, alpha0_feature_value, kalman_estimator_config
+
+#: Hyperparameters added after policies were shipped, with the value that describes a policy
+#: whose JSON was written before the key existed (the option did not exist then: one core, no
+#: randomisation, one α0). Only these may be absent from a JSON; every other key is required.
+ADDED_HYPERPARAMS = {"groups": 1, "redraw_every": None, "randomize": None, "alpha_range": None}
 
 PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"
 #: Observation of ``HighAlphaLatDir-v0`` with ``observe="measured"`` (for a zip without JSON).
@@ -109,7 +114,38 @@ def sb3_class(algo: str):
     return {"sac": SAC, "ppo": PPO}[algo]
 
 
-def load_policy(path, meta_path=None, observation_names=None, name=None) -> RLPolicy:
+def config_at_alpha0(cfg: dict, alpha0: float, model: str, observe: str = "measured", where: str = "policy") -> dict:
+    """The processor config of a policy scheduled over α0 (:func:`~agents.rl.features.scheduled_form`)
+    at the α0 it flies: the α0 feature, and the estimator designed on the nominal ``model`` at
+    that α0 (as in training, where each group's estimator is the nominal plant's at its α0).
+
+    Raises
+    ------
+    ValueError
+        α0 outside the range the policy was trained over.
+    """
+    from highalpha_env.rollout import make_core
+    af = cfg["alpha0_feature"]
+    try:
+        alpha0_feature_value(alpha0, af["range"])
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
+    out = {**cfg, "alpha0_feature": {"range": list(af["range"]), "alpha0": float(alpha0)}}
+    est = cfg["estimator"]
+    if est is not None:
+        if est.get("schedule") != "alpha0":
+            raise ValueError(f"{where}: an alpha0 feature with an estimator block that is not scheduled "
+                             f"({sorted(est)}); expected {{'design': ..., 'schedule': 'alpha0'}}")
+        out["estimator"] = kalman_estimator_config(make_core(model, alpha0, observe=observe), est["design"])
+    return out
+
+
+def is_scheduled(meta: dict) -> bool:
+    """Whether the policy JSON ``meta`` describes a policy scheduled over α0 (an ``alpha0_feature``)."""
+    return bool(meta) and (meta.get("policy") or {}).get("alpha0_feature") is not None
+
+
+def load_policy(path, meta_path=None, observation_names=None, name=None, alpha0=None) -> RLPolicy:
     """Load an SB3 zip as an :class:`RLPolicy`.
 
     Parameters
@@ -124,6 +160,11 @@ def load_policy(path, meta_path=None, observation_names=None, name=None) -> RLPo
         For a zip without JSON.
     name : str, optional
         Display name (default: the file stem).
+    alpha0 : float, optional
+        The α0 (deg) of the core the policy will fly. A policy scheduled over α0 (trained with
+        ``alpha_range``) needs it: its α0 feature and its estimator (the nominal model's at
+        that α0, :func:`config_at_alpha0`) are built there. A policy trained at one α0
+        ignores it (it flies with what it was trained with, off-design if α0 differs).
 
     Raises
     ------
@@ -131,7 +172,8 @@ def load_policy(path, meta_path=None, observation_names=None, name=None) -> RLPo
         No zip at ``path``.
     ValueError
         The zip is not a SAC or PPO model, its observation size does not fit, or its JSON
-        lacks a setting (the ``policy`` block, or a hyperparameter of its algorithm).
+        lacks a setting (the ``policy`` block, or a hyperparameter of its algorithm); a
+        policy scheduled over α0 without ``alpha0`` or with one outside its range.
     """
     path = Path(path)
     if not path.is_file():
@@ -145,7 +187,7 @@ def load_policy(path, meta_path=None, observation_names=None, name=None) -> RLPo
                                  "and hyperparameters (docs/design.md, 'Policy JSON')")
         if meta["algo"] not in ALGOS:
             raise ValueError(f"{meta_path}: algo {meta['algo']!r}; allowed: {', '.join(ALGOS)}")
-        check_recorded_hyperparams(meta["algo"], meta["hyperparameters"], str(meta_path))
+        check_recorded_hyperparams(meta["algo"], {**ADDED_HYPERPARAMS, **meta["hyperparameters"]}, str(meta_path))
     algos = [meta["algo"]] if meta else list(ALGOS)
     model, errors = None, []
     for algo in algos:
@@ -157,7 +199,14 @@ def load_policy(path, meta_path=None, observation_names=None, name=None) -> RLPo
     if model is None:
         raise ValueError(f"{path} is not a loadable SAC or PPO model ({'; '.join(errors)})")
     if meta:
-        proc = ObsProcessor.from_config(meta["policy"], f"{meta_path} 'policy'")
+        cfg = meta["policy"]
+        if is_scheduled(meta):
+            if alpha0 is None:
+                lo, hi = cfg["alpha0_feature"]["range"]
+                raise ValueError(f"{meta_path}: this policy is scheduled over alpha0 in [{lo:g}, {hi:g}] deg; "
+                                 "pass alpha0 (the flown core's, deg) to load_policy")
+            cfg = config_at_alpha0(cfg, alpha0, meta["model"], meta.get("observe", "measured"), str(meta_path))
+        proc = ObsProcessor.from_config(cfg, f"{meta_path} 'policy'")
     else:
         names = tuple(observation_names or MEASURED)
         proc = ObsProcessor(names, np.ones(len(names)), 1.0)
@@ -189,10 +238,21 @@ def plant_record(core) -> dict:
 
 
 def trained_on(meta: dict, core) -> bool:
-    """Whether the policy JSON ``meta`` records the plant of ``core`` (False if it records none)."""
+    """Whether the policy JSON ``meta`` records the plant of ``core`` (False if it records none).
+
+    A policy scheduled over α0 records its plant at one α0 of its range: it was trained on
+    ``core`` if α0 is inside the range and the recorded plant is today's at the recorded α0
+    (same aircraft, model, A and B: the tables have not changed since)."""
     p = meta.get("plant")
     if not p or p.get("aircraft") != core.dyn.aircraft.name or p.get("model") != core.dyn.aero.name:
         return False
+    if is_scheduled(meta):
+        lo, hi = meta["policy"]["alpha0_feature"]["range"]
+        if not lo - 1e-9 <= core.alpha_deg <= hi + 1e-9:
+            return False
+        if abs(core.alpha_deg - p["alpha0"]) > 1e-9:
+            from highalpha_env.rollout import make_core
+            core = make_core(p["model"], p["alpha0"], inputs=core.inputs)
     A, B = np.asarray(p["A"]), np.asarray(p["B"])
     return (A.shape == core.dyn.A.shape and B.shape == core.dyn.B.shape
             and np.allclose(A, core.dyn.A, rtol=1e-9, atol=1e-12) and np.allclose(B, core.dyn.B, rtol=1e-9, atol=1e-12))

@@ -7,23 +7,147 @@ penalty; :class:`TrainEnv` (what SB3 trains on) and the imitation warm start (va
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 
-from highalpha_env.env import DEFAULT_DT, DEPARTURE, REWARD, in_recovery_box, sample_initial_states
+from highalpha_env.env import DEFAULT_DT, DEPARTURE, REWARD, BatchedLatDir, in_recovery_box, sample_initial_states
+from highalpha_env.param_scale import PARAMETERS
 
 from agents.sb3_vecenv import HighAlphaSB3VecEnv
 
 from .config import TRAIN_WIDE_BOX
-from .features import ObsProcessor, kalman_estimator_config, obs_scale
+from .features import ObsProcessor, check_alpha_range, kalman_estimator_config, obs_scale
 
 COSTS = ("env", "l1")
 #: What the policy sees besides the observation history (:class:`TrainVecEnv`): nothing, or the
 #: estimate of lqr-bryson's Kalman estimator.
 ESTIMATORS = (None, "kalman")
 _DEP_RAD = np.radians([DEPARTURE["beta_deg"], DEPARTURE["p_dps"], DEPARTURE["r_dps"], DEPARTURE["phi_deg"]])
+
+#: Parameter groups that one randomised factor scales together: the groups of ``eval.py``'s
+#: robustness suite (``ROBUST_PARAMS``; ``tests/test_rl_randomize.py`` checks they are equal),
+#: so that training draws the errors the suite flies. Any single name of
+#: :data:`highalpha_env.param_scale.PARAMETERS` is a group of itself.
+PARAM_GROUPS = {"Cl_beta_d": ("Cl_beta_d",), "tau": ("tau",), "control": ("Cy_da", "Cl_da", "Cn_da", "Cn_dt")}
+#: Keys of a ``randomize`` spec (:func:`randomize_spec`).
+RANDOMIZE_KEYS = ("param_scale", "noise", "delay_s")
+#: Named ``randomize`` specs. ``"params"``: the suite's parameter errors, each group's factor
+#: uniform in [0.7, 1.3] (the suite flies the ends, ±30 %). ``"suite"``: those and sensor noise
+#: σ uniform in [0, 0.3] deg, deg/s (the suite's noise_2) and sensing and actuation delays of 0,
+#: 1 or 2 control periods each (up to 40 ms at dt = 0.02 s).
+RANDOMIZE_PRESETS = {
+    "params": {"param_scale": {"Cl_beta_d": 0.3, "tau": 0.3, "control": 0.3}},
+    "suite": {"param_scale": {"Cl_beta_d": 0.3, "tau": 0.3, "control": 0.3}, "noise": 0.3, "delay_s": 0.04},
+}
+
+
+def randomize_spec(randomize, dt: float = DEFAULT_DT) -> dict | None:
+    """The validated domain-randomisation spec of the hyperparameter ``randomize``.
+
+    Parameters
+    ----------
+    randomize : None, str or mapping
+        None: no randomisation. A name of :data:`RANDOMIZE_PRESETS`. A mapping with keys of
+        :data:`RANDOMIZE_KEYS`, each optional:
+
+        * ``param_scale``: ``{group or parameter name: w}``, 0 ≤ w < 1: one factor uniform in
+          [1 − w, 1 + w] per group (:data:`PARAM_GROUPS`, or one parameter of
+          :data:`~highalpha_env.param_scale.PARAMETERS`) and draw;
+        * ``noise``: σ_max ≥ 0 (deg, deg/s): the plant's sensor noise σ uniform in [0, σ_max]
+          on β, p, r, φ;
+        * ``delay_s``: d_max ≥ 0 (s), a whole number of control periods: sensing and actuation
+          delays, each uniform over {0, dt, …, d_max}.
+    dt : float
+        Control period, s (for ``delay_s``).
+
+    Returns
+    -------
+    dict or None
+        ``{"param_scale": {group: w}, "noise": σ_max, "delay_s": d_max}`` (all three keys).
+    """
+    if randomize is None:
+        return None
+    if isinstance(randomize, str):
+        if randomize not in RANDOMIZE_PRESETS:
+            raise ValueError(f"randomize = {randomize!r}; named specs: {', '.join(RANDOMIZE_PRESETS)} "
+                             f"(or a mapping with keys {', '.join(RANDOMIZE_KEYS)}, or null)")
+        randomize = RANDOMIZE_PRESETS[randomize]
+    if not isinstance(randomize, Mapping):
+        raise ValueError(f"randomize = {randomize!r} must be null, a name of {', '.join(RANDOMIZE_PRESETS)} or a "
+                         f"mapping with keys {', '.join(RANDOMIZE_KEYS)}")
+    unknown = sorted(set(randomize) - set(RANDOMIZE_KEYS))
+    if unknown:
+        raise ValueError(f"randomize has unknown key(s) {unknown}; allowed: {', '.join(RANDOMIZE_KEYS)}")
+    ps = randomize.get("param_scale") or {}
+    if not isinstance(ps, Mapping):
+        raise ValueError(f"randomize['param_scale'] = {ps!r} must map a group or parameter name to a half-width")
+    out_ps = {}
+    for name, w in ps.items():
+        if name not in PARAM_GROUPS and name not in PARAMETERS:
+            raise ValueError(f"randomize['param_scale'] names {name!r}; allowed: the groups {', '.join(PARAM_GROUPS)} "
+                             f"or a parameter of {', '.join(PARAMETERS)}")
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not 0.0 <= w < 1.0:
+            raise ValueError(f"randomize['param_scale'][{name!r}] = {w!r} must be a half-width 0 <= w < 1 "
+                             "(factors uniform in [1 - w, 1 + w])")
+        out_ps[name] = float(w)
+    scaled = [n for g in out_ps for n in PARAM_GROUPS.get(g, (g,))]
+    expanded = [("tau_l" if n == "tau" else n) for n in scaled] + ["tau_n" for n in scaled if n == "tau"]
+    if len(set(expanded)) != len(expanded):
+        raise ValueError(f"randomize['param_scale'] scales a parameter twice ({sorted(out_ps)}): give each once")
+    noise, delay = randomize.get("noise", 0.0), randomize.get("delay_s", 0.0)
+    for key, v in (("noise", noise), ("delay_s", delay)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"randomize[{key!r}] = {v!r} must be a finite number >= 0")
+    periods = float(delay) / dt
+    if abs(periods - round(periods)) > 1e-9:
+        raise ValueError(f"randomize['delay_s'] = {delay} s is not a whole number of control periods "
+                         f"(dt = {dt} s): delays are drawn in whole periods")
+    return {"param_scale": out_ps, "noise": float(noise), "delay_s": float(delay)}
+
+
+def draw_plant(rng: np.random.Generator, spec: dict | None, alpha_range=None, alpha0: float = 40.0,
+               dt: float = DEFAULT_DT) -> dict:
+    """One draw of a randomised plant: the :class:`~highalpha_env.env.BatchedLatDir` options of a group.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    spec : dict or None
+        :func:`randomize_spec`'s result.
+    alpha_range : (lo, hi) or None
+        α0 uniform in [lo, hi] deg; None: ``alpha0``.
+    alpha0 : float
+        Trim angle of attack without ``alpha_range``, deg.
+    dt : float
+        Control period, s.
+
+    Returns
+    -------
+    dict
+        ``{"alpha0": deg}`` and, as drawn, ``param_scale`` (factors by parameter name),
+        ``noise`` (deg, deg/s), ``delay_s`` (``{"sensing": s, "actuation": s}``). Empty groups
+        are left out, so a draw of nothing is the nominal plant at ``alpha0``.
+    """
+    out = {"alpha0": float(alpha0) if alpha_range is None else float(rng.uniform(*check_alpha_range(alpha_range)))}
+    if spec is None:
+        return out
+    ps = {}
+    for g, w in spec["param_scale"].items():
+        f = float(rng.uniform(1.0 - w, 1.0 + w))
+        for n in PARAM_GROUPS.get(g, (g,)):
+            ps[n] = f
+    if ps:
+        out["param_scale"] = ps
+    if spec["noise"] > 0:
+        out["noise"] = float(rng.uniform(0.0, spec["noise"]))
+    if spec["delay_s"] > 0:
+        k = round(spec["delay_s"] / dt)
+        out["delay_s"] = {where: int(rng.integers(0, k + 1)) * dt for where in ("sensing", "actuation")}
+    return out
 
 
 @dataclass(frozen=True)
@@ -170,8 +294,17 @@ class TrainEnv(gym.Wrapper):
         return self.proc.push(obs[None])[0], r, terminated, truncated, info
 
 
+class _Group:
+    """Rows ``rows`` of a :class:`TrainVecEnv` on one core: its plant, its processor and their memory."""
+
+    def __init__(self, rows: slice, core, proc: ObsProcessor, draw: dict, redraw_at: int | None):
+        self.rows, self.core, self.proc, self.draw = rows, core, proc, draw
+        self.redraw_at = redraw_at  # decision count of the next redraw (None: never)
+        self.hist = self.est = None
+
+
 class TrainVecEnv(HighAlphaSB3VecEnv):
-    """The training task on N rows of one batched core: the SB3 ``VecEnv`` that ``train.py`` trains on.
+    """The training task on N rows of batched cores: the SB3 ``VecEnv`` that ``train.py`` trains on.
 
     :class:`~agents.sb3_vecenv.HighAlphaSB3VecEnv` (SB3's autoreset, ``terminal_observation``
     and ``TimeLimit.truncated`` in ``infos``, per-row clocks) with what :class:`TrainEnv`
@@ -186,12 +319,31 @@ class TrainVecEnv(HighAlphaSB3VecEnv):
       :meth:`TrainingReward.period` over them, as in :class:`TrainEnv`; ``infos`` of ended
       episodes carry ``is_success`` (for SB3's ``ep_success_rate``).
 
+    **Groups and domain randomisation.** The rows are split into ``groups`` consecutive
+    blocks of ``n_envs / groups`` rows, each block its own :class:`BatchedLatDir` core (a
+    core's plant options, ``param_scale`` above all, hold for all its rows). With
+    ``randomize`` and/or ``alpha_range`` each group flies a plant drawn by :func:`draw_plant`
+    (parameter factors, sensor noise, delays; α0) and redraws it every ``redraw_every``
+    decisions, the groups staggered (group g first after ``redraw_every · (g + 1) / groups``
+    decisions, so that the redraws are spread over time). A redraw ends every episode of the
+    group as a time limit does (``TimeLimit.truncated``, ``terminal_observation``: SB3
+    bootstraps it), builds the group's core on the new draw and restarts its rows from new
+    training starts: each episode is flown on one plant. The policy's observation stays that
+    of the *nominal* plant: the estimator is designed on the nominal model at the group's α0
+    (what the policy will have in flight), never on the drawn plant; with ``alpha_range`` the
+    group's α0 is appended as a feature (:class:`~agents.rl.features.ObsProcessor`'s
+    ``alpha0_feature``). Draws come from a generator seeded by :meth:`seed` (its seed + 1 as
+    a second entropy word), so a seeded env repeats its draws. Without randomisation the groups
+    fly the nominal plant and never redraw, and the env equals the one of one group row for
+    row (the starts are drawn for all rows at once, in row order, whatever the grouping).
+
     Parameters
     ----------
     n_envs : int
     model : str
     alpha0 : float
-        Trim angle of attack, deg.
+        Trim angle of attack, deg (with ``alpha_range``: the α0 of :attr:`proc`, the processor
+        model selection evaluates with).
     gamma : float
         The agent's discount factor per decision (sets the departure penalty).
     proc_kw : dict
@@ -206,83 +358,205 @@ class TrainVecEnv(HighAlphaSB3VecEnv):
         ``"kalman"``: the policy sees the estimate of ``lqr-bryson``'s Kalman estimator
         (:func:`~agents.rl.features.kalman_estimator_config`) instead of the raw observation.
     observe : {"measured", "full"}
+    groups : int
+        Cores the rows are split into (≥ 1, a divisor of ``n_envs``).
+    redraw_every : int
+        Decisions between two draws of a group's plant (≥ 1; only with randomisation).
+    randomize : None, str or mapping
+        Domain randomisation of the plant (:func:`randomize_spec`).
+    alpha_range : (lo, hi) or None
+        α0 of each draw uniform in [lo, hi] deg, with α0 in the observation.
+
+    Attributes
+    ----------
+    core : BatchedLatDir
+        The first group's core (the only one with ``groups = 1``).
+    groups : list
+        Per group: ``rows`` (a slice), ``core``, ``proc``, ``draw`` (its :func:`draw_plant` options).
+    draws : list of dict
+        Every draw made: ``{"decision", "group", **options}`` (the schedule, for the record).
     """
 
     def __init__(self, n_envs: int, model: str = "unsteady", alpha0: float = 40.0, gamma: float = 0.98, *,
                  n_stack: int = 1, stride: int = 1, features: str = "stack", action_repeat: int = 5,
                  cost: str = "l1", reward_scale: float = 0.1, success_bonus: float = 1.0, p_wide: float = 0.5,
                  wide_p_dps: float = 60.0, episode_s: float = 15.0, estimator: str | None = None,
-                 observe: str = "measured"):
+                 observe: str = "measured", groups: int = 1, redraw_every: int = 300, randomize=None,
+                 alpha_range=None):
         if estimator not in ESTIMATORS:
             raise ValueError(f"estimator = {estimator!r}; allowed: {', '.join(map(repr, ESTIMATORS))}")
         periods = round(episode_s / DEFAULT_DT)
         if periods % action_repeat:
             raise ValueError(f"episode_s = {episode_s} s is {periods} control periods, not a multiple of "
                              f"action_repeat = {action_repeat}: the time limit must fall on a decision")
+        for key, v in (("groups", groups), ("redraw_every", redraw_every)):
+            if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"{key} = {v!r} must be an integer >= 1")
+        if n_envs % groups:
+            raise ValueError(f"n_envs = {n_envs} rows cannot be split into groups = {groups} equal groups")
+        self._spec = randomize_spec(randomize)
+        self._alpha_range = None if alpha_range is None else check_alpha_range(alpha_range)
+        if self._alpha_range is not None:
+            check_alpha_range((min(self._alpha_range[0], alpha0), max(self._alpha_range[1], alpha0)))
+            if not self._alpha_range[0] <= alpha0 <= self._alpha_range[1]:
+                raise ValueError(f"alpha0 = {alpha0:g} deg (model selection's) is outside alpha_range "
+                                 f"{list(self._alpha_range)}")
         # the parent steps one period at a time here (repeat is done below, for the estimator)
         super().__init__(n_envs, action_repeat=1, max_episode_steps=periods, model=model, alpha0=alpha0,
                          observe=observe)
-        core = self.core
-        est_cfg = None
-        if estimator == "kalman":
-            est_cfg = kalman_estimator_config(core)
-        names = (tuple(est_cfg["state_names"]) + ("delta_t", "delta_a")) if est_cfg else core.observation_names
-        self.proc = ObsProcessor(core.observation_names, obs_scale(names, core.command_scale_rad),
-                                 core.dt * action_repeat, n_stack, stride, features, action_repeat, est_cfg)
+        self._model, self._observe, self._estimator, self._alpha0 = model, observe, estimator, float(alpha0)
+        self._proc_kw = {"n_stack": n_stack, "stride": stride, "features": features, "action_repeat": action_repeat}
+        self.proc = self._processor(self.core)  # the nominal plant's at alpha0 (model selection, the policy JSON)
         self.repeat, self.p_wide, self.wide_p_dps = int(action_repeat), float(p_wide), float(wide_p_dps)
         self.reward = TrainingReward(cost, float(reward_scale), float(success_bonus), float(gamma),
-                                     core.command_scale_rad, int(action_repeat))
+                                     self.core.command_scale_rad, int(action_repeat))
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.proc.feature_dim,), dtype=np.float32)
         self._start_rng = np.random.default_rng()
-        self._hist = self._est = None
+        self._plant_rng = np.random.default_rng()
+        self.redraw_every = int(redraw_every)
+        self.randomized = self._spec is not None or self._alpha_range is not None
+        m = n_envs // groups
+        self.groups = []
+        for g in range(groups):
+            at = self.redraw_every * (g + 1) // groups if self.randomized else None
+            self.groups.append(_Group(slice(g * m, (g + 1) * m), None, self.proc, {"alpha0": float(alpha0)}, at))
+        if not self.randomized and groups == 1:
+            self.groups[0].core = self.core  # exactly the one-core env
+        else:
+            for grp in self.groups:
+                grp.core = self._core(grp.draw, m)
+        self.core = self.groups[0].core
+        self.draws, self._decisions = [], 0
+        self._started = False
+
+    # ------------------------------------------------------------------ plants
+    def _processor(self, nominal) -> ObsProcessor:
+        """The processor of rows flying at ``nominal``'s α0: the estimator of the *nominal* plant there."""
+        est_cfg = kalman_estimator_config(nominal) if self._estimator == "kalman" else None
+        names = (tuple(est_cfg["state_names"]) + ("delta_t", "delta_a")) if est_cfg else nominal.observation_names
+        af = None if self._alpha_range is None else {"range": list(self._alpha_range), "alpha0": nominal.alpha_deg}
+        return ObsProcessor(nominal.observation_names, obs_scale(names, nominal.command_scale_rad),
+                            nominal.dt * self._proc_kw["action_repeat"], self._proc_kw["n_stack"],
+                            self._proc_kw["stride"], self._proc_kw["features"], self._proc_kw["action_repeat"],
+                            est_cfg, alpha0_feature=af)
+
+    def _core(self, draw: dict, rows: int) -> BatchedLatDir:
+        opts = {k: v for k, v in draw.items() if k != "alpha0"}
+        core = BatchedLatDir(model=self._model, alpha0=draw["alpha0"], observe=self._observe,
+                             duration_s=self.max_episode_steps * self.core.dt, **opts)
+        core.rng = np.random.default_rng(self._plant_rng.integers(2 ** 63))  # the group's sensor noise
+        return core
+
+    def _redraw(self, grp: _Group) -> None:
+        """A new plant for ``grp`` (:func:`draw_plant`), its core and, at a new α0, its processor."""
+        grp.draw = draw_plant(self._plant_rng, self._spec, self._alpha_range, self._alpha0, self.core.dt)
+        m = grp.rows.stop - grp.rows.start
+        grp.core = self._core(grp.draw, m)
+        if self._alpha_range is not None:
+            nominal = BatchedLatDir(model=self._model, alpha0=grp.draw["alpha0"], observe=self._observe)
+            grp.proc = self._processor(nominal)
+        self.draws.append({"decision": self._decisions, "group": self.groups.index(grp), **grp.draw})
+        if grp is self.groups[0]:
+            self.core = grp.core
 
     def _starts(self, m: int) -> np.ndarray:
         return sample_train_starts(self._start_rng, m, self.core.state_names, self.p_wide, self.wide_p_dps)
 
+    # ------------------------------------------------------------------ SB3 VecEnv API
     def reset(self):
         """Start every row from :func:`sample_train_starts`; features (N, feature_dim)."""
-        if self._seeds[0] is not None:  # VecEnv.seed(s) gives row i the seed s + i: s seeds the starts
+        if self._seeds[0] is not None:  # VecEnv.seed(s) gives row i the seed s + i: s seeds the starts ...
             self._start_rng = np.random.default_rng(self._seeds[0])
+            self._plant_rng = np.random.default_rng([self._seeds[0], 1])  # ... and the plant draws
         self._reset_seeds()
         self._reset_options()
-        obs = self.core.reset(self._starts(self.num_envs))
-        self._est = self.proc.estimator_start(obs)
-        self._hist = self.proc.start(self.proc.sample(obs, self._est))
+        if self.randomized:  # every group on a fresh draw, the redraw schedule from now
+            self._decisions = 0
+            for g, grp in enumerate(self.groups):
+                self._redraw(grp)
+                grp.redraw_at = self.redraw_every * (g + 1) // len(self.groups)
+        x0 = self._starts(self.num_envs)
+        feats = []
+        for grp in self.groups:
+            obs = grp.core.reset(x0[grp.rows])
+            grp.est = grp.proc.estimator_start(obs)
+            grp.hist = grp.proc.start(grp.proc.sample(obs, grp.est))
+            feats.append(grp.proc.features_of(grp.hist))
+        self._started = True
         self.reset_infos = [{} for _ in range(self.num_envs)]
-        return self.proc.features_of(self._hist)
+        return np.concatenate(feats)
 
     def step_wait(self):
         if self._actions is None:
             raise RuntimeError("step_async(actions) before step_wait()")
-        if self._hist is None:
+        if not self._started:
             raise RuntimeError("step before reset()")
-        core, proc, N = self.core, self.proc, self.num_envs
-        a = np.asarray(self._actions, dtype=float).reshape(N, core.act_dim)
+        N = self.num_envs
+        a = np.asarray(self._actions, dtype=float).reshape(N, self.core.act_dim)
         self._actions = None
+        self._decisions += 1
         r = np.zeros(N)
-        term = np.zeros(N, dtype=bool)
-        for _ in range(self.repeat):
-            obs, _, dep, trunc, info = core.step(a)
-            r += self.reward.period(info["state"], np.radians(info["actuators_deg"]), dep & ~term, term)
-            term = dep.copy()  # the core keeps departed rows departed (frozen)
-            self._est = proc.estimator_advance(self._est, obs)
-        self.last_info = info
-        self._hist = proc.advance(self._hist, proc.sample(obs, self._est))
-        feats = proc.features_of(self._hist)
+        term, trunc = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
+        feats = np.empty((N, self.proc.feature_dim), dtype=np.float32)
+        infos_g = []
+        for grp in self.groups:
+            core, proc, rows = grp.core, grp.proc, grp.rows
+            rg, tg = np.zeros(rows.stop - rows.start), np.zeros(rows.stop - rows.start, dtype=bool)
+            for _ in range(self.repeat):
+                obs, _, dep, tr, info = core.step(a[rows])
+                rg += self.reward.period(info["state"], np.radians(info["actuators_deg"]), dep & ~tg, tg)
+                tg = dep.copy()  # the core keeps departed rows departed (frozen)
+                grp.est = proc.estimator_advance(grp.est, obs)
+            grp.hist = proc.advance(grp.hist, proc.sample(obs, grp.est))
+            grp.obs = obs
+            r[rows], term[rows], trunc[rows] = rg, tg, tr
+            if grp.redraw_at is not None and self._decisions >= grp.redraw_at:
+                trunc[rows] |= ~tg  # a redraw ends the live episodes as a time limit does
+            feats[rows] = proc.features_of(grp.hist)
+            infos_g.append(info)
+        self.last_info = {k: np.concatenate([i[k] for i in infos_g]) for k in infos_g[0]}
         done = term | trunc
         infos = [{} for _ in range(N)]
         if done.any():
             idx = np.flatnonzero(done)
+            succ = self.last_info["is_success"]
             for i in idx:
                 infos[i] = {"terminal_observation": feats[i].copy(), "TimeLimit.truncated": bool(trunc[i]),
-                            "is_success": bool(info["is_success"][i])}
-            obs_new = core.reset_rows(done, self._starts(len(idx)))
-            obs_all = obs.copy()
-            obs_all[idx] = obs_new
-            start = proc.estimator_start(obs_all)
-            if start is not None:
-                self._est[0][idx], self._est[1][idx] = start[0][idx], start[1][idx]
-            self._hist = proc.advance(self._hist, proc.sample(obs_all, self._est), episode_start=done,
-                                      rows=np.zeros(N, bool))
-            feats = proc.features_of(self._hist)
+                            "is_success": bool(succ[i])}
+            x0 = np.empty((N, self.core.n))
+            x0[idx] = self._starts(len(idx))  # in row order, whatever the grouping
+            for grp in self.groups:
+                rows = grp.rows
+                d = done[rows]
+                if not d.any():
+                    continue
+                if grp.redraw_at is not None and self._decisions >= grp.redraw_at:
+                    self._redraw(grp)
+                    grp.redraw_at += self.redraw_every
+                    obs_all = grp.core.reset(x0[rows])  # every row of the group is done (redraw or ended)
+                    grp.est = grp.proc.estimator_start(obs_all)
+                    grp.hist = grp.proc.start(grp.proc.sample(obs_all, grp.est))
+                else:
+                    proc = grp.proc
+                    obs_new = grp.core.reset_rows(d, x0[rows][d])
+                    obs_all = grp.obs.copy()
+                    obs_all[d] = obs_new
+                    start = proc.estimator_start(obs_all)
+                    if start is not None:
+                        grp.est[0][d], grp.est[1][d] = start[0][d], start[1][d]
+                    grp.hist = proc.advance(grp.hist, proc.sample(obs_all, grp.est), episode_start=d,
+                                            rows=np.zeros(len(d), bool))
+                feats[rows] = grp.proc.features_of(grp.hist)
         return feats, r.astype(np.float32), done, infos
+
+    # attributes: a row's value is its group core's
+    def get_attr(self, attr_name: str, indices=None) -> list:
+        """The attribute of each selected row's core (or ``render_mode``, ``action_repeat``, ``max_episode_steps``)."""
+        out = []
+        for i in self._get_indices(indices):
+            grp = next(g for g in self.groups if g.rows.start <= i < g.rows.stop)
+            if attr_name in ("render_mode", "action_repeat", "max_episode_steps") or not hasattr(grp.core, attr_name):
+                out.append(self._target(attr_name))
+            else:
+                out.append(getattr(grp.core, attr_name))
+        return out

@@ -17,7 +17,7 @@ from highalpha_env.rollout import make_core
 
 from .config import ACTIVATIONS, ENV_KEYS, EVAL_SET, EVAL_SET_VERSION, POLICY_KEYS, TRAIN_WIDE_BOX, hyperparams
 from .evaluation import coarse_attraction, evaluate_on_eval_set
-from .features import ObsProcessor
+from .features import ObsProcessor, scheduled_form
 from .imitation import warm_start
 from .policy import RLPolicy, plant_record, sb3_class
 from .task import TrainVecEnv
@@ -188,9 +188,12 @@ def train(algo: str, model: str = "unsteady", alpha0: float = 40.0, steps: int =
     if warm is not None and env_kw.get("estimator") is not None:
         raise ValueError("warm_start with estimator='kalman': not supported (the imitation warm start is "
                          "validated only on frame-stack observations); use warm_start=null or estimator=null")
+    if warm is not None and (env_kw.get("randomize") is not None or env_kw.get("alpha_range") is not None):
+        raise ValueError("warm_start with randomize or alpha_range: not supported (the imitation runs on the "
+                         "nominal plant at one alpha0); use warm_start=null")
     venv = TrainVecEnv(n_envs, model, alpha0, gamma, observe=observe, **env_kw)
     venv.seed(seed)
-    proc_cfg, reward = venv.proc.config(), venv.reward
+    proc_cfg, reward, plants = venv.proc.config(), venv.reward, venv
     venv = VecMonitor(venv)  # episode returns for SB3's logs and the learning curves
     if norm_reward or norm_obs:
         from stable_baselines3.common.vec_env import VecNormalize
@@ -230,7 +233,8 @@ def train(algo: str, model: str = "unsteady", alpha0: float = 40.0, steps: int =
         "versions": library_versions(),
         "hyperparameters": hp_all,
         "train_start": {"p_wide": hp_all["p_wide"], "wide": {**TRAIN_WIDE_BOX, "p_dps": hp_all["wide_p_dps"]}},
-        "policy": proc.config(),
+        "policy": scheduled_form(proc.config()),
+        "plants_drawn": len(plants.draws),  # domain randomisation / alpha0 draws over the training (0: nominal)
         "recipe": ("from scratch" if warm is None else f"imitation warm start ({warm}, BC + DAgger), then {algo}"),
         "plant": plant_record(core),
         "best_at_timesteps": cb.best[1],
@@ -245,7 +249,7 @@ def train(algo: str, model: str = "unsteady", alpha0: float = 40.0, steps: int =
     }
     best_zip.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
     last_proc = cb.current_processor()
-    last_meta = {**meta, "policy": last_proc.config(),
+    last_meta = {**meta, "policy": scheduled_form(last_proc.config()),
                  "evaluation": {"eval_set_version": EVAL_SET_VERSION,
                                 **evaluate_on_eval_set(RLPolicy(agent, last_proc), core)}}
     (out / "last.json").write_text(json.dumps(last_meta, indent=2) + "\n")
