@@ -21,9 +21,15 @@ The fits are made here, end to end (synth → explain → both models saved as
 RL policies (``--rl``) trained on the unsteady and on the nonlinear model are flown on both
 plants too (a policy's "design model" is the model it was trained on; they are used as
 shipped). Each cell: the task attraction fraction on the ``grid × grid`` (β, p) lattice of
-``eval.py`` and the success and departure rates on its test set (START, seed 2026).
-Output: JSON (``{"alpha", "grid", "test_set", "designs": {label: {...}}, "cells": [{"design",
-"plant", "controller", ...figures} | {"error"}]}``), a markdown table on stdout, a figure.
+``eval.py`` and the success and departure rates on its test set (START, seed 2026), and the
+paper's measure beside them as ``eval.py`` computes it (``attraction_fraction_convergence``,
+``coverage_convergence``: the convergence criterion of ``highalpha regions``, no departure
+envelope, a window 1.3 × the plant's controllable region, on a ``--convergence-grid`` lattice;
+a design flown on another model than its own, and a learned policy, are flown as long as the
+plant's paper LQR needs, as in ``eval.py``; ``--convergence-grid 0`` leaves them out).
+Output: JSON (``{"alpha", "grid", "convergence_grid", "test_set", "designs": {label: {...}},
+"cells": [{"design", "plant", "controller", ...figures} | {"error"}]}``), a markdown table on
+stdout, a figure.
 """
 
 from __future__ import annotations
@@ -87,9 +93,49 @@ def _design_core(alpha, spec):
     return make_core(spec["model"], alpha, **({"k": spec["k"]} if "k" in spec else {}))
 
 
+class _Convergence:
+    """``eval.py``'s convergence figures on one plant (eval.py is an entry point and is not
+    imported: the same construction as its ``convergence_figures``), the plant's lattice, its
+    controllable mask and its paper-LQR horizon computed once for every cell."""
+
+    def __init__(self, model: str, alpha: float, grid: int):
+        from agents.region_cases import case_core
+        from agents.registry import make_controller
+        from highalpha_env.analysis.regions import Slice, auto_bounds, controllable_mask, convergence_horizon
+        from highalpha_env.analysis.regions_cli import DEFAULTS
+
+        self.core = core = case_core(model, alpha, criterion="convergence")
+        lag = DEFAULTS["lag_start"]
+        self.sl = Slice.make("beta,p", auto_bounds(core.dyn, "beta,p", lag_start=lag), grid, core.state_names, lag)
+        self.ctrl = controllable_mask(core.dyn, self.sl, "tv,aileron", True)
+        self.horizon = convergence_horizon(make_controller("lqr", core), core)
+
+    def figures(self, policy) -> dict:
+        from highalpha_env.analysis.regions import attraction_mask, coverage
+
+        core = self.core
+        # a design's own closed loop sets its horizon only on the model it was designed on
+        own = getattr(policy, "K", None) is not None and getattr(policy, "dyn", None) is not None \
+            and policy.dyn.state_names == core.state_names and policy.dyn.aero.name == core.dyn.aero.name
+        if not own and getattr(policy, "K", None) is not None:  # its K does not fit the plant: judged by predict
+            policy = _PredictOnly(policy)
+        att = attraction_mask(policy, core, self.sl, "convergence", horizon_s=None if own else self.horizon)
+        return {"attraction_fraction_convergence": float(att.mean()), "coverage_convergence": coverage(att, self.ctrl)}
+
+
+class _PredictOnly:
+    """A policy's ``predict`` alone (eval.py's ``PredictOnly``): no design Lyapunov function."""
+
+    def __init__(self, policy):
+        self.policy, self.name = policy, getattr(policy, "name", "policy")
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.policy.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
 def study(alpha=40.0, grid=21, test_n=200, test_seed=2026, controllers=("lqr", "lqr-bryson", "place"),
-          rl=("sac", "ppo"), workdir=Path("out/design_vs_plant"), log=print) -> dict:
-    """The design × plant × controller grid (module docstring)."""
+          rl=("sac", "ppo"), workdir=Path("out/design_vs_plant"), log=print, convergence_grid=21) -> dict:
+    """The design × plant × controller grid (module docstring); ``convergence_grid`` 0: no convergence figures."""
     from agents.registry import make_controller
     from highalpha_env.analysis.regions import Slice, attraction_mask
     from highalpha_env.env import START, sample_initial_states
@@ -99,7 +145,9 @@ def study(alpha=40.0, grid=21, test_n=200, test_seed=2026, controllers=("lqr", "
     specs = designs(fits)
     plants = {p: make_core(p, alpha) for p in PLANTS}
     sl = Slice.make("beta,p", None, grid, plants["unsteady"].state_names)
-    out = {"alpha": float(alpha), "grid": sl.grid, "slice": list(sl.names), "synth": SYNTH,
+    conv = {p: _Convergence(p, alpha, convergence_grid) for p in PLANTS} if convergence_grid else {}
+    out = {"alpha": float(alpha), "grid": sl.grid, "convergence_grid": int(convergence_grid), "slice": list(sl.names),
+           "synth": SYNTH,
            "test_set": {"n": int(test_n), "seed": int(test_seed), "distribution": "START", "start": START},
            "designs": {}, "cells": []}
     jobs = []
@@ -126,16 +174,22 @@ def study(alpha=40.0, grid=21, test_n=200, test_seed=2026, controllers=("lqr", "
             f = fly(pol, core, x_test).summary()
             cell.update(attraction_fraction=float(att.mean()), success_rate=f["success_rate"],
                         departure_rate=f["departure_rate"], mean_recovery_s=f["mean_recovery_s"])
+            if conv:
+                cell.update(conv[plant].figures(pol))
             out["cells"].append(cell)
             log(f"{label:>22} -> {plant:<9} {name:<10}: attraction {att.mean():.3f}, success "
-                f"{f['success_rate']:.3f}, departed {f['departure_rate']:.3f} [{time.perf_counter() - t0:.1f} s]")
+                f"{f['success_rate']:.3f}, departed {f['departure_rate']:.3f}, convergence attraction "
+                f"{cell.get('attraction_fraction_convergence')} [{time.perf_counter() - t0:.1f} s]")
     return out
 
 
 def table(out: dict) -> str:
-    """Markdown: one row per design and controller, attraction / success per plant."""
+    """Markdown: one row per design and controller, attraction / success (/ convergence attraction /
+    coverage) per plant."""
+    cg = out.get("convergence_grid")
     lines = [f"design vs plant, alpha0 = {out['alpha']:g} deg; cells: task attraction ({out['grid']}x{out['grid']} "
-             f"beta,p lattice) / success rate ({out['test_set']['n']} START starts)", "",
+             f"beta,p lattice) / success rate ({out['test_set']['n']} START starts)"
+             + (f" / convergence attraction / coverage ({cg}x{cg}, highalpha regions defaults)" if cg else ""), "",
              "| designed on | controller | " + " | ".join(f"flown on {p}" for p in PLANTS) + " |",
              "|---|---|" + "---|" * len(PLANTS)]
     seen = {}
@@ -143,7 +197,9 @@ def table(out: dict) -> str:
         seen.setdefault((c["design"], c["controller"]), {})[c["plant"]] = c
     for (d, name), by in seen.items():
         cells = [("n/a: " + by[p]["error"][:40]) if "error" in by[p] else
-                 f"{by[p]['attraction_fraction']:.2f} / {by[p]['success_rate']:.2f}" for p in PLANTS]
+                 f"{by[p]['attraction_fraction']:.2f} / {by[p]['success_rate']:.2f}"
+                 + (f" / {by[p]['attraction_fraction_convergence']:.2f} / {by[p]['coverage_convergence']:.2f}"
+                    if "attraction_fraction_convergence" in by[p] else "") for p in PLANTS]
         lines.append(f"| {d} | {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -193,6 +249,8 @@ def main(argv=None) -> int:
     ap.add_argument("--alpha", type=float, default=40.0)
     ap.add_argument("--grid", type=int, default=21)
     ap.add_argument("--test-n", type=int, default=200)
+    ap.add_argument("--convergence-grid", type=int, default=21,
+                    help="lattice of the convergence-criterion figures (eval.py's measure; 0: leave them out)")
     ap.add_argument("--controllers", default="lqr,lqr-bryson,place")
     ap.add_argument("--rl", default="sac,ppo", help="shipped policies flown on both plants ('' for none)")
     ap.add_argument("--workdir", default="out/design_vs_plant")
@@ -202,7 +260,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     out = study(args.alpha, args.grid, args.test_n, controllers=[c for c in args.controllers.split(",") if c],
                 rl=[c for c in args.rl.split(",") if c], workdir=Path(args.workdir),
-                log=lambda *a: print(*a, flush=True))
+                log=lambda *a: print(*a, flush=True), convergence_grid=args.convergence_grid)
     out["wall_s"] = round(time.perf_counter() - t0, 1)
     for p in (args.json, args.plot):
         Path(p).parent.mkdir(parents=True, exist_ok=True)

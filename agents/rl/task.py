@@ -332,8 +332,8 @@ class TrainVecEnv(HighAlphaSB3VecEnv):
     of the *nominal* plant: the estimator is designed on the nominal model at the group's α0
     (what the policy will have in flight), never on the drawn plant; with ``alpha_range`` the
     group's α0 is appended as a feature (:class:`~agents.rl.features.ObsProcessor`'s
-    ``alpha0_feature``). Draws come from a generator seeded by :meth:`seed` (its seed + 1 as
-    a second entropy word), so a seeded env repeats its draws. Without randomisation the groups
+    ``alpha0_feature``). Draws come from a generator seeded by :meth:`seed` (entropy
+    ``[seed, 1]``), so a seeded env repeats its draws. Without randomisation the groups
     fly the nominal plant and never redraw, and the env equals the one of one group row for
     row (the starts are drawn for all rows at once, in row order, whatever the grouping).
 
