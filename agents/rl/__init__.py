@@ -9,7 +9,9 @@ responsibility:
 * :mod:`.features` — :class:`ObsProcessor`: fixed observation scaling and a per-row frame
   history, batched; the same code in the training wrapper and in the policy.
 * :mod:`.task` — training starts, :class:`TrainingReward` (the one definition of the training
-  cost and departure penalty) and :class:`TrainEnv`, the gymnasium wrapper trained on.
+  cost and departure penalty), :class:`TrainEnv`, the gymnasium wrapper, and ``TrainVecEnv``,
+  the batched SB3 env trained on: its rows in groups of cores, each group its own plant draw
+  (domain randomisation ``randomize``, α0 schedule ``alpha_range``).
 * :mod:`.policy` — :class:`RLPolicy` / :func:`load_policy`: a trained model behind SB3's
   ``predict(obs, state, episode_start, deterministic)`` on the env's raw observations, with the
   history as SB3's explicit ``state``; it flies in the single env, in SB3's
