@@ -1,7 +1,7 @@
 """Compare the stabilisers of HighAlphaLatDir on the same initial conditions (the project's main job).
 
     python eval.py [--alpha 40] [--model unsteady] [--controllers lqr,lqr-bryson,place,sac,ppo[,mpc,none,PATH.zip]]
-                   [--grid 41] [--slice beta,p] [--test-n 200] [--test-seed 2026]
+                   [--grid 41] [--mpc-grid 15] [--slice beta,p] [--test-n 200] [--test-seed 2026]
                    [--json OUT.json] [--plot OUT.png] [--rerun OUT.rrd] [--hard beta=DEG,p=DPS]
 
 For one α0 and aerodynamic model, every controller (``lqr``: the paper's minimum-energy LQR +
@@ -20,6 +20,9 @@ the shipped policies in ``agents/pretrained/``, or any SB3 zip by path; every na
   control effort (RMS applied deflection and total actuator travel, deg),
 
 and the open-loop **controllable fraction** of the slice (rate limits on) is the upper bound.
+The slow controllers (:data:`agents.registry.SLOW`: ``mpc``, ``mpc-envelope``, one QP per point
+and decision) fly both lattices at ``--mpc-grid`` (default :data:`MPC_GRID`) instead of
+``--grid``; every controller's entry records the lattice it flew (``"grid"``).
 Every flight is :func:`highalpha_env.rollout.fly`. Output: a table on the terminal, JSON
 (``docs/design.md``, "eval.py JSON"; default ``out/eval_<model>_a<α0>.json``), a figure of the
 attraction regions over the controllability boundary (default ``.png`` beside the JSON), and
@@ -41,11 +44,17 @@ import numpy as np
 #: Controllers compared by default (names of :mod:`agents.registry`)
 DEFAULT_CONTROLLERS = "lqr,lqr-bryson,place,sac,ppo"
 COLORS = {"lqr": "tab:blue", "lqr-bryson": "tab:cyan", "place": "tab:orange", "sac": "tab:green", "ppo": "tab:red",
-          "mpc": "tab:purple", "none": "tab:gray"}
+          "mpc": "tab:purple", "mpc-envelope": "tab:pink", "none": "tab:gray"}
+#: Lattice points per axis for the slow controllers (agents.registry.SLOW). Measured for ``mpc`` at
+#: α0 = 40° (unsteady, 2 shared cores): a 9 × 9 convergence map (59 s of flight) takes ~20 s, so
+#: 15 × 15 keeps its whole eval.py entry (task map, convergence map, 200 test starts) to a few
+#: minutes, where 41 × 41 would take over half an hour.
+MPC_GRID = 15
 
 
 def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split(","), grid=41,
-             slice_="beta,p", test_n=200, test_seed=2026, return_masks=False, log=print, design=None):
+             slice_="beta,p", test_n=200, test_seed=2026, return_masks=False, log=print, design=None,
+             mpc_grid=MPC_GRID):
     """Every controller on the same slice lattice and the same random test set.
 
     Parameters
@@ -62,11 +71,15 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
     test_n, test_seed : int
         Size and seed of the random test set (env START distribution).
     return_masks : bool
-        Also return the slice, the controllable mask and each attraction mask.
+        Also return the slice, the controllable mask and each attraction mask (a slow
+        controller's on its own ``mpc_grid`` lattice of the same window).
     design : dict, optional
         Design on another model than the plant ``model`` (:func:`design_core`'s keywords
         ``model``, ``k``, ``fit``): the controllers are designed on (or, learned ones, trained
         on) it and flown on ``model``; the JSON gets ``"design_model"`` (that dict).
+    mpc_grid : int
+        Lattice points per axis (≥ 3) for the slow controllers (:data:`agents.registry.SLOW`),
+        both the task lattice and the convergence figures' (the random test set is the same).
 
     Returns
     -------
@@ -76,7 +89,7 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
         A classical controller that cannot be built (e.g. pole placement when (A, B) is not
         controllable) has ``{"error": message}`` instead; a learned one that cannot be loaded raises.
     """
-    from agents.registry import CLASSICAL, controller_label, make_controller
+    from agents.registry import CLASSICAL, controller_label, is_slow, make_controller
     from agents.rl.policy import trained_on
     from highalpha_env.analysis.regions import Slice, attraction_mask, controllable_mask, outside_count
     from highalpha_env.env import START, sample_initial_states
@@ -86,6 +99,8 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
         raise ValueError(f"test-n = {test_n!r} must be an integer >= 1")
     core = make_core(model, alpha)
     sl = Slice.make(slice_, None, grid, core.state_names)
+    sl_slow = Slice.make(slice_, None, mpc_grid, core.state_names)  # checks mpc_grid before any flying
+    slow = {controller_label(n) for n in controllers if is_slow(n)}
     dcore = None if design is None else design_core(alpha=alpha, **design)
     # policies are built first, so that a missing shipped policy fails before any flying
     built = {}
@@ -99,6 +114,7 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
             built[label] = e
     t0 = time.perf_counter()
     ctrl = controllable_mask(core.dyn, sl, "tv,aileron", rate_limits=True)
+    ctrl_slow = controllable_mask(core.dyn, sl_slow, "tv,aileron", rate_limits=True) if slow else None
     log(f"controllable region ({sl.grid}x{sl.grid}, rate limits on): {ctrl.mean():.3f} "
         f"[{time.perf_counter() - t0:.1f} s]")
     x_test = sample_initial_states(np.random.default_rng(test_seed), test_n, core.state_names)
@@ -116,13 +132,16 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
             log(f"{label:>8}: cannot be built: {pol}")
             continue
         t0 = time.perf_counter()
-        att = attraction_mask(pol, core, sl, "task")
+        s_c, c_c = (sl_slow, ctrl_slow) if label in slow else (sl, ctrl)
+        if label in slow:
+            log(f"{label:>8}: slow controller, {s_c.grid}x{s_c.grid} lattices (--mpc-grid) ...")
+        att = attraction_mask(pol, core, s_c, "task")
         figs = fly(pol, core, x_test).summary()
         masks[label] = att
         out["controllers"][label] = {
-            "attraction_fraction": float(att.mean()), **figs,
-            "attracted_outside_controllable": outside_count(att, ctrl, sl.grid),
-            **convergence_figures(pol, model, alpha, slice_, grid),
+            "grid": s_c.grid, "attraction_fraction": float(att.mean()), **figs,
+            "attracted_outside_controllable": outside_count(att, c_c, s_c.grid),
+            **convergence_figures(pol, model, alpha, slice_, s_c.grid),
             "wall_s": round(time.perf_counter() - t0, 1)}
         if getattr(pol, "meta", None):
             m = pol.meta
@@ -132,20 +151,25 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
             if not trained_on(m, core):
                 log(f"{label:>8}: warning: trained on another plant than this {model} model at "
                     f"{alpha:g} deg (its JSON records none or a different A, B); retrain it")
-        log(f"{label:>8}: attraction {att.mean():.3f}, success {figs['success_rate']:.3f} "
-            f"[{time.perf_counter() - t0:.1f} s]")
+        c = out["controllers"][label]
+        log(f"{label:>8}: attraction {att.mean():.3f}, success {figs['success_rate']:.3f}, "
+            f"coverage (convergence) {c['coverage_convergence']:.3f} [{time.perf_counter() - t0:.1f} s]")
     return (out, sl, ctrl, masks) if return_masks else out
 
 
 def convergence_figures(policy, model: str, alpha: float, slice_: str, grid: int) -> dict:
-    """The paper's measure beside the task's: ``attraction_fraction_convergence`` and
-    ``coverage_convergence`` of ``policy`` in the defaults of ``highalpha regions``
+    """The paper's measure beside the task's: ``attraction_fraction_convergence``,
+    ``coverage_convergence`` and the flight time ``horizon_s_convergence`` (s) of ``policy`` in
+    the defaults of ``highalpha regions`` 
     (convergence criterion, developed sideslip, estimator at the measured states, a window of
     1.3 × the controllable region's extent; README, "Controllability and attraction regions").
 
     The policy is flown on a core without the departure envelope (same model and α0 as its
-    design); one without a design closed loop (a learned policy) as long as the paper's LQR.
+    design) for 10 × the slowest time constant of its design closed loop: a linear design's
+    (gain ``K``) or the MPC's unconstrained loop (``slowest_time_constant_s()``); one without
+    a design closed loop (a learned policy) as long as the paper's LQR.
     """
+    from agents.region_cases import has_design_loop
     from agents.registry import make_controller
     from highalpha_env.analysis.regions import (Slice, attraction_mask, auto_bounds, controllable_mask,
                                                 convergence_horizon, coverage)
@@ -156,13 +180,14 @@ def convergence_figures(policy, model: str, alpha: float, slice_: str, grid: int
     sl = Slice.make(slice_, auto_bounds(core.dyn, slice_, lag_start=lag), grid, core.state_names, lag)
     ctrl = controllable_mask(core.dyn, sl, "tv,aileron", True)
     # a design's own closed loop sets its horizon only on the model it was designed on (design vs plant)
-    own = getattr(policy, "K", None) is not None and getattr(policy, "dyn", None) is not None \
+    own = has_design_loop(policy) and getattr(policy, "dyn", None) is not None \
         and policy.dyn.state_names == core.state_names and policy.dyn.aero.name == core.dyn.aero.name
     H = None if own else convergence_horizon(make_controller("lqr", core), core)
     if not own and getattr(policy, "K", None) is not None:  # its K is not the plant's: judged like a learned one
         policy = PredictOnly(policy)
-    att = attraction_mask(policy, core, sl, "convergence", horizon_s=H)
-    return {"attraction_fraction_convergence": float(att.mean()), "coverage_convergence": coverage(att, ctrl)}
+    att, H = attraction_mask(policy, core, sl, "convergence", horizon_s=H, return_horizon=True)
+    return {"attraction_fraction_convergence": float(att.mean()), "coverage_convergence": coverage(att, ctrl),
+            "horizon_s_convergence": float(H)}
 
 
 class PredictOnly:
@@ -180,15 +205,20 @@ def format_table(out: dict) -> str:
     """The comparison as a text table."""
     head = (f"{out['model']} model, alpha0 = {out['alpha']:g} deg, slice {','.join(out['slice'])} "
             f"{out['grid']}x{out['grid']}, test set {out['test_set']['n']} starts (seed {out['test_set']['seed']})\n"
-            f"open-loop controllable fraction: {out['controllable_fraction']:.3f}\n")
-    cols = ("controller", "attraction", "success", "recovery s", "departed", "rms defl°", "travel°", "outside")
+            f"open-loop controllable fraction: {out['controllable_fraction']:.3f}; attraction = task criterion "
+            f"(envelope window); coverage = convergence attraction / controllable (regions defaults)\n")
+    cols = ("controller", "grid", "attraction", "coverage", "success", "recovery s", "departed", "rms defl°",
+            "travel°", "outside")
     rows = [cols]
     for name, c in out["controllers"].items():
         if "error" in c:
-            rows.append((name, "error: " + c["error"][:60], "", "", "", "", "", ""))
+            rows.append((name, "error: " + c["error"][:60]) + ("",) * (len(cols) - 2))
             continue
         rec = "-" if c["mean_recovery_s"] is None else f"{c['mean_recovery_s']:.2f}"
-        rows.append((name, f"{c['attraction_fraction']:.3f}", f"{c['success_rate']:.3f}", rec,
+        cov = c.get("coverage_convergence")
+        cov = "-" if cov is None or not math.isfinite(cov) else f"{cov:.3f}"
+        rows.append((name, str(c.get("grid", out["grid"])), f"{c['attraction_fraction']:.3f}", cov,
+                     f"{c['success_rate']:.3f}", rec,
                      f"{c['departure_rate']:.3f}", f"{c['rms_deflection_deg']:.2f}", f"{c['travel_deg']:.0f}",
                      str(c["attracted_outside_controllable"])))
     w = [max(len(r[i]) for r in rows if not r[1].startswith("error") or i == 0) for i in range(len(cols))]
@@ -203,9 +233,13 @@ def format_table(out: dict) -> str:
 
 
 def plot(path, out, sl, ctrl, masks):
-    """Attraction regions (one outline per controller) over the controllability boundary, and bars."""
+    """Attraction regions (one outline per controller) over the controllability boundary, and bars.
+
+    A mask on another lattice than ``sl`` (a slow controller's ``mpc_grid``) is drawn on its own
+    lattice of the same window."""
     from matplotlib.figure import Figure
 
+    from highalpha_env.analysis.regions import Slice
     from highalpha_env.analysis.regions_plot import draw_mask, label_axes
 
     fig = Figure(figsize=(12, 4.8))
@@ -215,11 +249,14 @@ def plot(path, out, sl, ctrl, masks):
     colors = {}
     for name, m in masks.items():
         colors[name] = COLORS.get(name) or next(extra, "tab:gray")
-        ax.contourf(a, b, m.reshape(sl.grid, sl.grid).astype(float), levels=[0.5, 1.5],
-                    colors=[colors[name]], alpha=0.12)
+        g = math.isqrt(len(m))
+        s_m = sl if g == sl.grid else Slice(sl.names, sl.bounds, g, sl.lag_start)
+        ma, mb = s_m.axes_deg()
+        ax.contourf(ma, mb, m.reshape(g, g).astype(float), levels=[0.5, 1.5], colors=[colors[name]], alpha=0.12)
         if m.any() and not m.all():
-            draw_mask(ax, sl, m, colors=colors[name], linewidths=1.8)
-        ax.plot([], [], "-", color=colors[name], lw=2, label=f"{name} ({m.mean():.0%})")
+            draw_mask(ax, s_m, m, colors=colors[name], linewidths=1.8)
+        ax.plot([], [], "-", color=colors[name], lw=2,
+                label=f"{name} ({m.mean():.0%}" + ("" if g == sl.grid else f", {g}x{g}") + ")")
     if ctrl.all():
         ax.plot([], [], "k-", lw=2.5, label="controllable (100%: boundary outside the slice)")
     else:
@@ -250,7 +287,9 @@ def plot(path, out, sl, ctrl, masks):
 
 def pick_hard_point(sl, ctrl, masks):
     """The attracted lattice point farthest out (box-normalised) that not every controller brings home,
-    else the farthest attracted one; returns ({name: deg}, index) or (None, None)."""
+    else the farthest attracted one; returns ({name: deg}, index) or (None, None). Masks on another
+    lattice than ``sl`` (slow controllers) are left out: they were not flown from these points."""
+    masks = {k: m for k, m in masks.items() if len(m) == sl.grid ** 2}
     if not masks:
         return None, None
     M = np.array(list(masks.values()))
@@ -551,6 +590,9 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", default=DEFAULT_CONTROLLERS,
                     help=f"comma-separated: {', '.join(controller_names())}, or PATH.zip (default {DEFAULT_CONTROLLERS})")
     ap.add_argument("--grid", type=int, default=41, help="lattice points per slice axis, >= 3 (default 41)")
+    ap.add_argument("--mpc-grid", type=int, default=MPC_GRID,
+                    help=f"lattice points per slice axis for the slow controllers (mpc, mpc-envelope: one QP per "
+                         f"point and decision), >= 3 (default {MPC_GRID})")
     ap.add_argument("--slice", default="beta,p", help="two of beta,p,r,phi (default beta,p)")
     ap.add_argument("--test-n", type=int, default=200, help="random test starts (default 200)")
     ap.add_argument("--test-seed", type=int, default=2026)
@@ -583,7 +625,8 @@ def main(argv=None) -> int:
         return main_robust(args, names, log)
     try:
         out, sl, ctrl, masks = evaluate(args.alpha, args.model, names, args.grid, args.slice,
-                                        args.test_n, args.test_seed, return_masks=True, log=log, design=design)
+                                        args.test_n, args.test_seed, return_masks=True, log=log, design=design,
+                                        mpc_grid=args.mpc_grid)
     except (ValueError, FileNotFoundError) as e:
         ap.error(str(e))
     out["wall_s"] = round(time.perf_counter() - t0, 1)

@@ -14,6 +14,14 @@ from highalpha_env.rollout import ESTIMATOR_STARTS, make_core
 from .registry import check_controller_name, make_controller
 
 
+def has_design_loop(policy) -> bool:
+    """Whether ``policy`` has a design closed loop whose slowest time constant sets its
+    convergence horizon (:func:`highalpha_env.analysis.regions.convergence_horizon`): a
+    linear design's gain ``K``, or a ``slowest_time_constant_s()`` method (the MPC's
+    unconstrained loop, :meth:`agents.mpc.MPCPolicy.slowest_time_constant_s`)."""
+    return getattr(policy, "K", None) is not None or callable(getattr(policy, "slowest_time_constant_s", None))
+
+
 def case_core(model="unsteady", alpha=40.0, inputs="tv,aileron", rate_limits=True, criterion="convergence",
               observe="measured"):
     """The noise-free core of a case: without the departure envelope for ``convergence``."""
@@ -41,7 +49,7 @@ def run_regions(alpha=40.0, model="unsteady", controller="lqr", inputs="tv,ailer
         bounds = auto_bounds(core.dyn, slice_, inputs, rate_limits, lag_start) if bounds == "auto" else None
     sl = Slice.make(slice_, bounds, grid, core.state_names, lag_start)
     policy = make_controller(controller, core)
-    if horizon_s is None and criterion == "convergence" and getattr(policy, "K", None) is None:
+    if horizon_s is None and criterion == "convergence" and not has_design_loop(policy):
         # a learned policy has no design closed loop: it is flown as long as the paper's LQR
         horizon_s = convergence_horizon(make_controller("lqr", core), core)
     out, ctrl, att = region_case(core, policy, controller, sl, inputs, rate_limits, model,

@@ -39,6 +39,17 @@ SHIPPED = ("sac", "ppo")
 OPTIONAL = {"mpc": ("agents.mpc", "MPCPolicy", {}),
             "mpc-envelope": ("agents.mpc", "MPCPolicy", {"soft_limits": "SOFT_LIMITS"})}
 
+#: Controllers that solve an optimisation per row and decision (``mpc``: one QP each), ~10³ times
+#: slower per flown point than the others: ``eval.py`` flies them on a coarser lattice
+#: (``--slow-grid``) and records that lattice per controller.
+SLOW = frozenset({"mpc", "mpc-envelope"})
+
+
+def is_slow(name: str) -> bool:
+    """Whether controller ``name`` is in :data:`SLOW` (eval.py's coarse-lattice controllers)."""
+    return name in SLOW
+
+
 def _optional_available(name: str) -> bool:
     module = OPTIONAL[name][0]
     try:

@@ -127,3 +127,33 @@ def test_hard_point_is_where_controllers_differ():
     pt, i = ev.pick_hard_point(sl, np.ones(25, bool), {"a": a, "b": b})
     beta, p = sl.axes_deg()
     assert i == 14 and pt == {"beta": beta[4], "p": p[2]} and beta[4] > 0 and p[2] == 0
+
+
+def test_slow_controller_flies_its_own_coarse_lattice_and_reports_coverage():
+    """``mpc`` (agents.registry.SLOW) flies the ``mpc_grid`` lattice, the others ``grid``; each entry
+    records its lattice and the convergence coverage, and the table prints both columns."""
+    out, sl, ctrl, masks = ev.evaluate(controllers=["lqr-bryson", "mpc"], grid=5, mpc_grid=3, test_n=4,
+                                       return_masks=True, log=lambda *a: None)
+    c = out["controllers"]
+    assert c["lqr-bryson"]["grid"] == 5 and c["mpc"]["grid"] == 3 and out["grid"] == 5
+    assert len(masks["lqr-bryson"]) == 25 and len(masks["mpc"]) == 9
+    for e in c.values():
+        assert 0.0 <= e["coverage_convergence"] <= 1.0 and 0.0 <= e["attraction_fraction_convergence"] <= 1.0
+    # the MPC is flown for 10 x its own slowest closed-loop time constant, not the paper's LQR's 734 s
+    from agents.region_cases import case_core
+    from agents.registry import make_controller
+    tau = make_controller("mpc", case_core()).slowest_time_constant_s()
+    assert c["mpc"]["horizon_s_convergence"] == pytest.approx(10 * tau, abs=0.02)
+    table = ev.format_table(out).splitlines()
+    head = next(line for line in table if line.startswith("controller"))
+    assert "grid" in head.split() and "coverage" in head.split()
+    row = next(line for line in table if line.startswith("mpc")).split()
+    assert row[1] == "3" and row[3] == f"{c['mpc']['coverage_convergence']:.3f}"
+    # the hard point is picked among the controllers flown on the main lattice only
+    pt, i = ev.pick_hard_point(sl, ctrl, masks)
+    assert i is None or i < 25
+
+
+def test_mpc_grid_is_checked():
+    r = run("--controllers", "mpc", "--mpc-grid", "2", "--grid", "3", "--test-n", "1")
+    assert r.returncode == 2 and "grid = 2" in r.stderr

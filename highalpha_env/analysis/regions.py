@@ -261,13 +261,21 @@ def closed_loop_poles(policy, dyn: LateralDynamics, input_indices) -> np.ndarray
 def convergence_horizon(policy, core, factor: float = HORIZON_FACTOR) -> float:
     """Flight time of the convergence criterion: ``factor`` × the slowest closed-loop time
     constant 1/min|Re λ| of the policy's closed loop on the design model
-    (:func:`closed_loop_poles`), rounded up to whole control periods, s.
+    (:func:`closed_loop_poles`), rounded up to whole control periods, s. A policy without a
+    gain ``K`` that has a method ``slowest_time_constant_s()`` (its own unconstrained closed
+    loop, e.g. :class:`agents.mpc.MPCPolicy`) gives that time constant instead.
 
     Raises ValueError when the design closed loop is not asymptotically stable (no point
     converges) or the policy has no gain to compute it from.
     """
-    lam = closed_loop_poles(policy, core.dyn, core.input_indices)
-    slow = float(np.min(-lam.real))
+    tau = getattr(policy, "slowest_time_constant_s", None)
+    if getattr(policy, "K", None) is None and callable(tau):
+        # a policy with its own (non-static-gain) closed loop, e.g. agents.mpc.MPCPolicy:
+        # its unconstrained closed loop's slowest time constant, s
+        slow = 1.0 / float(tau())
+    else:
+        lam = closed_loop_poles(policy, core.dyn, core.input_indices)
+        slow = float(np.min(-lam.real))
     if not slow > 0:
         raise ValueError(f"the closed loop of {getattr(policy, 'name', 'the policy')} on the design model is not "
                          f"asymptotically stable (slowest eigenvalue real part {-slow:.3g} 1/s): no convergence horizon")
