@@ -49,11 +49,27 @@ therefore plans a return to trim from 99.3 % of the way to the boundary (e^{−5
 rate limit and the stable modes add little at this scale. For an open-loop stable model the
 horizon is 10 s.
 
+Soft limits
+-----------
 Optional soft state constraints (``soft_limits``, e.g. :data:`SOFT_LIMITS`: |φ| ≤ 55°,
-|r| ≤ 55°/s, the task envelope less a margin; off by default) enter with one slack per constrained state
-over the whole horizon (its largest violation, in units of the limit), with an ℓ₁ + ℓ₂
-penalty: the QP stays feasible, and the controller trades a little regulation speed for
-staying inside the pilot's envelope.
+|r| ≤ 55°/s, the task envelope less a margin; off by default) are checked at every knot and,
+for ``soft_tail_s`` (default: the horizon) beyond it, every :data:`TAIL_STEP_S` along the
+terminal law's continuation ξ⁺ = (A_d + B_d K) ξ: a violation postponed past the horizon is
+still seen. Each constrained state has one slack per time segment (:data:`SLACK_SEGMENTS_S`:
+0–0.5, 0.5–1.5, 1.5–3.5, 3.5–7.5, 7.5–15.5 s and the rest), the segment's largest violation in
+units of the limit, with the ℓ₁ + ℓ₂ penalty weighted by the segment's length (a penalty per
+second of violation): the QP stays feasible, and the controller trades a little regulation
+speed for staying inside the pilot's envelope.
+
+Why segments: with one slack for the whole horizon (its largest violation), a state already
+beyond the limit pins the slack at the *current* violation, and the penalty then rewards only
+reducing that at the next knot, whatever it costs later. On delta65 v2 this trapped the
+aircraft at 140° of bank with the aileron saturated (β 20°, p 30°/s at α0 = 40°). No
+controller can keep that start inside the envelope: every admissible return to trim banks
+past 137° (an LP over the deflection history, ``tests/test_mpc.py: min_peak_bank_deg``).
+With per-segment slacks the later segments still reward regulation, and the MPC recovers
+from it (at trim after ~45 s; peak bank 180°, the penalty being on violation time as well as
+size); from β 20°, p 0 (the LP: 28° suffices) it holds 55.0° where the plain MPC banks to 67°.
 
 Solution
 --------
@@ -106,6 +122,10 @@ DECISION_PERIOD_S = 0.1
 #: (with the limit at 60° itself the bank peaked at 60.0°–61.9° and departed)
 SOFT_LIMITS = {"phi_deg": 55.0, "r_dps": 55.0}
 HOLD_MODES = ("ramp", "zero-order")
+#: spacing of the soft-limit samples along the terminal law's continuation, s
+TAIL_STEP_S = 0.5
+#: ends of the time segments with one slack each (s; the last segment runs to the last sample)
+SLACK_SEGMENTS_S = (0.5, 1.5, 3.5, 7.5, 15.5)
 #: OSQP outcomes whose iterate is used (a max-iteration iterate is the best available plan)
 _ACCEPT = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
            osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
@@ -200,11 +220,14 @@ class MPCPolicy:
         (none: near the controllable boundary the return to trim needs excursions far beyond
         the task envelope, and a penalty on them costs convergence coverage).
     soft_weight : (float, float)
-        (ℓ₁, ℓ₂) penalty per unit of slack (slack in units of the limit), in units of the
-        cost J, penalty ℓ₁ s + ½ ℓ₂ s² (default (100, 1000): a 10 % excursion costs 15, as much
-        as holding β at its 25° departure limit for 15 s under Bryson's weights, so the limit
-        gives way only where the alternative is departure; (10, 100) still let the bank
-        through the 60° departure limit).
+        (ℓ₁, ℓ₂) penalty per unit of slack (slack in units of the limit) and second of its
+        segment, in units of the cost J: (ℓ₁ s + ½ ℓ₂ s²) × segment length (default (100,
+        1000): a 10 % excursion for 1 s costs 15, as much as holding β at its 25° departure
+        limit for 15 s under Bryson's weights, so the limit gives way only where the
+        alternative is departure; (10, 100) still let the bank through the 60° departure limit).
+    soft_tail_s : float, optional
+        How long the soft limits are checked along the terminal law beyond the horizon, s
+        (default: the horizon; 0: at the knots only).
     hold_mode : {"ramp", "zero-order"}
         What the policy commands between decisions (module docstring).
     Qn, Rn : arrays, optional
@@ -236,7 +259,8 @@ class MPCPolicy:
     def __init__(self, core, Q=None, R=None, *, horizon_s: float | None = None, horizon_factor: float = 5.0,
                  decision_period_s: float = DECISION_PERIOD_S, fine_steps: int = 10, growth: float = 1.25,
                  max_step_s: float = 1.0, soft_limits: dict | None = None,
-                 soft_weight=(100.0, 1000.0), hold_mode: str = "ramp", Qn=None, Rn=None,
+                 soft_weight=(100.0, 1000.0), soft_tail_s: float | None = None, hold_mode: str = "ramp",
+                 Qn=None, Rn=None,
                  lag_prior: str = "zero", solver: str = "daqp", eps: float = 1e-6, max_iter: int = 4000):
         u = env_core(core)
         self.name = "mpc"
@@ -300,6 +324,9 @@ class MPCPolicy:
             if not v > 0:
                 raise ValueError(f"soft limit {k} = {v} must be > 0")
         self.soft_weight = tuple(float(w) for w in soft_weight)
+        self.tail_s = float(self.horizon_s if soft_tail_s is None else soft_tail_s)
+        if not self.tail_s >= 0:
+            raise ValueError(f"soft_tail_s = {soft_tail_s} must be >= 0 s")
 
         self._build_qp(A, B, Q, R)
         self._setup_solver(eps, max_iter)
@@ -364,8 +391,28 @@ class MPCPolicy:
         self._KcT = -np.linalg.solve(H, F).T.copy()  # unconstrained c = p @ _KcT
         self._FT = 2.0 * F.T  # q = p @ _FT for ½ cᵀ (2H) c + qᵀ c
 
+        # soft-limit samples: the knots, and the terminal law's continuation (module docstring,
+        # "Soft limits"): ξ⁺ = (Ad + Bd K) ξ at T_d, sampled every TAIL_STEP_S for tail_s
+        wdt = list(self.steps)  # the time each sample stands for, s (its slack's weight)
+        if self._soft and self.tail_s > 0:
+            Ad, Bd, _, K, _ = blocks[round(float(self.decision_period_s), 12)]
+            every = max(1, round(TAIL_STEP_S / self.decision_period_s))
+            Step = np.linalg.matrix_power(Ad + Bd @ K, every)
+            for _ in range(math.ceil(self.tail_s / (every * self.decision_period_s) - 1e-9)):
+                Psi, Om = Step @ Psi, Step @ Om
+                Xs.append((Psi[:n], Om[:n]))
+                wdt.append(every * self.decision_period_s)
+        ms = len(Xs)
+        # one slack per soft state and time segment (SLACK_SEGMENTS_S): the segment's largest
+        # violation, weighted by the segment's length
+        t_end = np.cumsum(wdt)
+        edges = [e for e in SLACK_SEGMENTS_S if e < t_end[-1] - 1e-9] + [t_end[-1]]
+        seg = np.searchsorted(np.asarray(edges), t_end - 1e-9)  # segment of each sample
+        nseg = len(edges)
+        seg_len = np.diff(np.concatenate([[0.0], edges]))
         # constraints  l0 − g p ≤ Acon z ≤ u0 − g p  on z = (c, s)
-        ns = len(self._soft)
+        ns = len(self._soft) * nseg
+        self._slack_dt = np.tile(seg_len, len(self._soft))
         Grows, grows, lo, hi = [], [], [], []
 
         def add(Gc, gp, l, u):
@@ -382,12 +429,12 @@ class MPCPolicy:
         self._rate_all = rate = np.tile(self.rate_max / dm, M) * np.repeat(self.steps, m)  # inf w/o limit
         add(np.hstack([Dr @ Gv, pad]), gr, -rate, rate)
         for k, (i, lim) in enumerate(self._soft):
-            Xp = np.stack([xp[i] for xp, _ in Xs]) / lim  # x_i/lim at the knots = Xp p + Xc c
+            Xp = np.stack([xp[i] for xp, _ in Xs]) / lim  # x_i/lim at the samples = Xp p + Xc c
             Xc = np.stack([xc[i] for _, xc in Xs]) / lim
-            e = np.zeros((M, ns))
-            e[:, k] = 1.0
-            add(np.hstack([Xc, e]), Xp, -np.ones(M), np.full(M, np.inf))  # x/lim + s ≥ −1
-            add(np.hstack([Xc, -e]), Xp, np.full(M, -np.inf), np.ones(M))  # x/lim − s ≤ 1
+            e = np.zeros((ms, ns))
+            e[np.arange(ms), k * nseg + seg] = 1.0
+            add(np.hstack([Xc, e]), Xp, -np.ones(ms), np.full(ms, np.inf))  # x/lim + s ≥ −1
+            add(np.hstack([Xc, -e]), Xp, np.full(ms, -np.inf), np.ones(ms))  # x/lim − s ≤ 1
         if ns:
             add(np.hstack([np.zeros((ns, nc)), np.eye(ns)]), np.zeros((ns, npar)), np.zeros(ns),
                 np.full(ns, np.inf))  # s ≥ 0
@@ -411,9 +458,9 @@ class MPCPolicy:
     def _setup_solver(self, eps, max_iter):
         Pz = np.zeros((self.nz, self.nz))
         Pz[:self.nc, :self.nc] = 2.0 * self._H
-        Pz[self.nc:, self.nc:] = np.eye(self.ns) * self.soft_weight[1]
+        Pz[self.nc:, self.nc:] = np.diag(self._slack_dt * self.soft_weight[1])
         self._Pz = Pz
-        self._q_soft = np.full(self.ns, self.soft_weight[0])
+        self._q_soft = self._slack_dt * self.soft_weight[0]
         self._Acon = np.ascontiguousarray(self._Acon)
         self._sense = np.zeros(len(self._l0), dtype=np.int32)
         self.eps = eps

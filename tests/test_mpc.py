@@ -166,8 +166,9 @@ def test_stabilises_start_like_states(core, mpc):
 
 
 # ---------------------------------------------------------------- coverage
-def test_attraction_covers_the_controllable_region(core):
-    """On a 9 × 9 lattice of the (β, p) slice with a developed sideslip (lag states
+@pytest.mark.parametrize("axis", ["p", pytest.param("r", marks=pytest.mark.slow)])  # r: +50 s
+def test_attraction_covers_the_controllable_region(core, axis):
+    """On a 9 × 9 lattice of the (β, p) and the (β, r) slice with a developed sideslip (lag states
     quasi-steady, and the estimator's lag prior the same), whose controllable region is a
     bounded band inside the window, MPC brings
     ≥ 95 % of the controllable points to trim (converged = in the ball and shrinking) and none
@@ -185,10 +186,10 @@ def test_attraction_covers_the_controllable_region(core):
     beta_ext = region.radius(e_beta)  # rad: the band's half width along β
     g = 9
     betas = (np.arange(g) + 0.5) / g * 2.6 * beta_ext - 1.3 * beta_ext
-    ps = np.radians((np.arange(g) + 0.5) / g * 240.0 - 120.0)
+    ps = np.radians((np.arange(g) + 0.5) / g * 240.0 - 120.0)  # ±120°/s of p or r
     Bb, Pp = np.meshgrid(betas, ps, indexing="xy")
     X = np.zeros((g * g, core.n))
-    X[:, 0], X[:, 1] = Bb.ravel(), Pp.ravel()
+    X[:, 0], X[:, core.state_names.index(axis)] = Bb.ravel(), Pp.ravel()
     X = quasi_steady(core, X)
     ctrl = np.array([region.radius(x) > 1.0 for x in X])
     assert 0.2 < ctrl.mean() < 0.9  # bounded inside the window: the test can fail both ways
@@ -208,24 +209,59 @@ def test_attraction_covers_the_controllable_region(core):
 
 
 # ---------------------------------------------------------------- options and conventions
-@pytest.mark.xfail(strict=True, reason="written on the delta65 v1 tables; on v2 the soft-limited MPC banks to "
-                   "141 deg from this start (the plain one beyond 75 deg): mpc-envelope does not yet keep the "
-                   "bank inside the envelope on v2 (reported in the session note, not tuned away)")
+def min_peak_bank_deg(core, x0, horizon_s=40.0, h=0.1):
+    """The smallest peak |φ| (deg) of any admissible return to trim from ``x0``: an LP (HiGHS)
+    over deflections held for h on the exact zero-order-hold model, |δ| ≤ δ_max, |Δδ| ≤ δ̇_max h,
+    from δ = 0, x(horizon) = 0, minimising max_k |φ(k h)|. A lower bound (up to the sampling)
+    on the bank of every controller's recovery, soft-limited MPC included."""
+    from scipy.linalg import expm
+    from scipy.optimize import linprog
+    A, B = core.dyn.A, core.dyn.B
+    n, m = B.shape
+    N = round(horizon_s / h)
+    E = expm(np.block([[A, B], [np.zeros((m, n + m))]]) * h)
+    Ad, Bd = E[:n, :n], E[:n, n:]
+    nv = N * m + 1  # deflections, then the peak bank L
+    Xc, xp, rows, rhs = np.zeros((n, N * m)), np.array(x0, float), [], []
+    for k in range(N):
+        Xc, xp = Ad @ Xc, Ad @ xp
+        Xc[:, k * m:(k + 1) * m] += Bd
+        for sgn in (1.0, -1.0):  # ±φ_k ≤ L
+            rows.append(np.concatenate([sgn * Xc[3], [-1.0]]))
+            rhs.append(-sgn * xp[3])
+    D = np.eye(N * m) - np.eye(N * m, k=-m)  # δ_k − δ_{k−1}, δ_{−1} = 0
+    rate = np.tile(core.actuators.rate_rad_s * h, N)
+    Dv = np.hstack([D, np.zeros((N * m, 1))])
+    res = linprog(np.eye(1, nv, nv - 1)[0], A_ub=np.vstack([rows, Dv, -Dv]), b_ub=np.concatenate([rhs, rate, rate]),
+                  A_eq=np.hstack([Xc, np.zeros((n, 1))]), b_eq=-xp, method="highs",
+                  bounds=[(-d, d) for d in np.tile(core.actuators.max_rad, N)] + [(0, None)])
+    assert res.status == 0, res.message
+    return float(np.degrees(res.x[-1]))
+
+
 def test_soft_bank_limit_keeps_the_recovery_inside_the_envelope(core):
-    """From a sideslip with roll rate that the plain MPC recovers through a bank beyond the 60°
-    departure limit, the soft |φ| ≤ 55° limit keeps the bank inside the departure limit and
-    still recovers; starts that never reach the limit fly the same either way."""
-    X = np.zeros((2, core.n))
-    X[:, 0] = np.radians(20.0)
-    X[0, 1] = np.radians(30.0)  # banks far: the case the limit is for
-    _, plain, _ = fly(MPCPolicy(core), core, X, 30.0)
-    _, soft, _ = fly(MPCPolicy(core, soft_limits=SOFT_LIMITS), core, X, 30.0)
+    """``mpc-envelope`` (soft |φ| ≤ 55°, |r| ≤ 55°/s): from a sideslip that the plain MPC recovers
+    through a bank beyond the 60° departure limit, but that admits a recovery well inside it (the
+    LP bound), the soft limit keeps the bank inside the departure limit and still recovers; a
+    start that never reaches the limit flies the same either way; and from a start where every
+    admissible recovery banks far past the limit (β 20°, p 30°/s: the LP bound is > 100°, so no
+    controller can keep this one inside), the soft-limited MPC still recovers: the limit gives
+    way instead of trapping the aircraft at it (a single slack for the whole horizon held the
+    bank at 140° with the aileron saturated; delta65 v2)."""
+    X = np.zeros((3, core.n))
+    X[:, 0] = np.radians([20.0, 10.0, 20.0])
+    X[2, 1] = np.radians(30.0)
+    lp = [min_peak_bank_deg(core, x) for x in X]
+    assert lp[0] < 45.0 and lp[2] > 100.0  # the premise: row 0 can be held inside, row 2 cannot
+    _, plain, _ = fly(MPCPolicy(core), core, X, 60.0)
+    _, soft, _ = fly(MPCPolicy(core, soft_limits=SOFT_LIMITS), core, X, 60.0)
     phi_plain = np.degrees(np.abs(plain[:, :, 3]).max(axis=0))
     phi_soft = np.degrees(np.abs(soft[:, :, 3]).max(axis=0))
-    assert phi_plain[0] > 75.0  # the plain MPC does bank beyond the limit here
+    assert phi_plain[0] > 60.0  # the plain MPC departs by bank here: the case the limit is for
     assert phi_soft[0] < 60.0
     assert phi_plain[1] < 55.0 and phi_soft[1] == pytest.approx(phi_plain[1], abs=0.5)
-    assert np.all(np.abs(soft[-1, :, :3]) < BALL[:3])
+    assert phi_soft[2] >= lp[2] - 1.0  # nothing beats the LP bound (up to its 0.1 s sampling)
+    assert np.all(np.abs(soft[-1, :, :4]) < BALL)  # every row back at trim, the infeasible one too
 
 
 def test_episode_start_restarts_a_row_at_once(core):
