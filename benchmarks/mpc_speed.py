@@ -4,13 +4,14 @@ Usage::
 
     PYTHONPATH=. python benchmarks/mpc_speed.py [--grid 21] [--duration 30] [--json out.json]
 
-* ``decision``: the time of every QP the policy solved while flying the map (OSQP solve only,
-  warm-started; decisions taken by the unconstrained shortcut cost no QP and are counted
-  separately), and the wall time of the whole ``predict`` call per decision of one row.
+* ``decision``: the time of every QP the policy solved while flying the map (the solver call
+  only, DAQP by default, warm-started; decisions taken by the unconstrained shortcut cost no QP
+  and are counted separately), and the map's wall time per decision of one row.
 * ``map``: the (β, p) slice at α0 = 40° (unsteady model), ``grid × grid`` cell centres over the
   env's departure envelope with the other states zero (the region maps' default lattice),
-  flown for ``duration`` s by the batched core (``BatchedLatDir``, the env's task criterion):
-  the whole wall time and the recovered fraction.
+  flown for ``duration`` s by the batched core (``BatchedLatDir``, the env's task criterion,
+  :func:`highalpha_env.analysis.regions.attraction_mask` with ``criterion="task"``): the whole
+  wall time, its CPU (process) time and the recovered fraction.
 
 Timings depend on the machine and its load; the JSON records the host's CPU count and load.
 """
@@ -36,22 +37,23 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=30.0, help="flight time per point, s (default 30)")
     ap.add_argument("--model", default="unsteady", help="aerodynamic model (default unsteady)")
     ap.add_argument("--alpha", type=float, default=40.0, help="α0, deg (default 40)")
+    ap.add_argument("--solver", default="daqp", help="QP solver of MPCPolicy (default daqp)")
     ap.add_argument("--json", help="write the result here as well as to stdout")
     args = ap.parse_args(argv)
 
     core = BatchedLatDir(model=args.model, alpha0=args.alpha, duration_s=args.duration)
     t0 = time.perf_counter()
-    pol = MPCPolicy(core)
+    pol = MPCPolicy(core, solver=args.solver)
     build_s = time.perf_counter() - t0
     sl = Slice.make(("beta", "p"), grid=args.grid)
-    t0 = time.perf_counter()
-    ok = attraction_mask(pol, core, sl, duration_s=args.duration)
-    map_s = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    ok = attraction_mask(pol, core, sl, "task", horizon_s=args.duration)
+    map_s, map_cpu_s = time.perf_counter() - t0, time.process_time() - c0
     st = pol.stats
     solve_us = np.asarray(st["solve_s"]) * 1e6
     decisions = args.grid ** 2 * round(args.duration / pol.decision_period_s)
     out = {
-        "model": args.model, "alpha0_deg": args.alpha, "grid": args.grid, "duration_s": args.duration,
+        "model": args.model, "alpha0_deg": args.alpha, "solver": args.solver, "grid": args.grid, "duration_s": args.duration,
         "slice": list(sl.names), "bounds": sl.bounds_json(),
         "horizon_s": pol.horizon_s, "knots": pol.M, "decision_period_s": pol.decision_period_s,
         "build_s": build_s,
@@ -64,7 +66,8 @@ def main(argv=None):
             "fallbacks": st["fallbacks"],
             "mean_per_decision_us": map_s / decisions * 1e6,
         },
-        "map": {"wall_s": map_s, "points": args.grid ** 2, "recovered_fraction": float(np.mean(ok))},
+        "map": {"wall_s": map_s, "cpu_s": map_cpu_s, "points": args.grid ** 2,
+                "recovered_fraction": float(np.mean(ok))},
         "host": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0], "python": platform.python_version()},
     }
     text = json.dumps(out, indent=2)
