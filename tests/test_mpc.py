@@ -129,6 +129,18 @@ def test_unconstrained_limit_is_the_lqr_of_the_same_cost(core, mpc):
         assert np.min(np.abs(got - p)) < 0.05 * abs(p) + 0.02
 
 
+def test_convergence_horizon_is_ten_of_its_own_slowest_time_constants(core, mpc):
+    """The regions' convergence criterion flies the MPC for 10 × the slowest time constant of its
+    own unconstrained closed loop and estimator (not the paper's LQR's 734 s); that constant is
+    the slowest of :meth:`closed_loop_poles`, and the loop is faster than the open-loop spiral."""
+    from highalpha_env.analysis.regions import convergence_horizon
+    tau = mpc.slowest_time_constant_s()
+    assert tau == pytest.approx(1.0 / np.min(-mpc.closed_loop_poles().real))
+    assert convergence_horizon(mpc, core) == pytest.approx(10.0 * tau, abs=core.dt)
+    spiral = np.min(np.abs(np.linalg.eigvals(core.dyn.A).real))
+    assert 1.0 / tau > spiral  # the MPC speeds up the slowest open-loop root
+
+
 # ---------------------------------------------------------------- limits (property test)
 @pytest.mark.parametrize("hold_mode", ["ramp", "zero-order"])
 def test_commands_respect_amplitude_and_rate_limits(core, hold_mode):
