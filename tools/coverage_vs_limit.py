@@ -1,7 +1,7 @@
 """Coverage vs the limit (issue 15): every controller against the open-loop controllable region.
 
     python tools/coverage_vs_limit.py [--grid 11] [--alpha 40] [--models unsteady,nonlinear]
-                                      [--controllers lqr,lqr-bryson,place,mpc,mpc-envelope,sac,ppo]
+                                      [--controllers lqr,lqr-bryson,place,mpc,sac,ppo[,mpc-envelope]]
                                       [--json out/coverage_vs_limit.json] [--plot docs/coverage_vs_limit.png]
                                       [--no-progress]
 
@@ -47,7 +47,9 @@ from pathlib import Path
 
 import numpy as np
 
-DEFAULT_CONTROLLERS = "lqr,lqr-bryson,place,mpc,mpc-envelope,sac,ppo"
+#: ``mpc-envelope`` is left out by default: its soft limits make each QP ~4× slower, its 8 maps alone
+#: took ~17 min at 11 × 11 (add it with ``--controllers``)
+DEFAULT_CONTROLLERS = "lqr,lqr-bryson,place,mpc,sac,ppo"
 SLICES = ("beta,p", "beta,r")
 #: (criterion, bounds, lag_start): the regions defaults, and eval.py's task lattice
 CONVENTIONS = {"convergence": ("convergence", "auto", "quasi-steady"), "task": ("task", "envelope", "zero")}
