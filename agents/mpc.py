@@ -89,11 +89,12 @@ DAQP (``solver="daqp"``, default; D. Arnström, A. Bemporad, D. Axehill, "A dual
 solver for embedded quadratic programming using recursive LDLᵀ updates", IEEE TAC 67, 2022),
 started from the active set of the row's previous plan shifted by one decision period, or by
 OSQP (``solver="osqp"``: one problem object, q, l, u updated, warm-started per row from the
-shifted plan and its duals). Measured on saturating flights at α0 = 40° (shared machine, load
+shifted plan and its duals). Measured on saturating flights at α0 = 40° (delta65 v1 tables, shared machine, load
 7–11 on 2 cores): OSQP's ADMM needed 75 to > 4000 iterations per QP on these long, saturated
 horizons (median ~10 ms, worst > 0.2 s, some stopped at the iteration limit); DAQP at most 115
-active-set iterations, median 1.4 ms, 90th percentile 13 ms, worst 53 ms over the 84 336 QPs
-of a 21 × 21 map (``benchmarks/mpc_speed.py``), with exact solutions. The first move is
+active-set iterations, median 1.4 ms, worst 53 ms over the 84 336 QPs of a 21 × 21 map. On the
+v2 tables (load 1.1): DAQP median 0.56 ms, 90th percentile 1.0 ms, worst 3.3 ms, at most 99
+iterations over 103 792 QPs (``benchmarks/mpc_speed.py``), with exact solutions. The first move is
 finally put back into its constraint box (a no-op for DAQP's exact solutions, at most ~eps
 for OSQP's; the largest correction is kept in :attr:`MPCPolicy.stats`), so the hard limits
 hold to rounding.
