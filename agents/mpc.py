@@ -252,9 +252,10 @@ class MPCPolicy:
     Call :meth:`predict` once per env step: each row decides (solves its QP) on its first call
     and every ``hold = decision_period_s / dt`` calls after that (per row, so rows reset by
     ``episode_start`` decide at once). ``state`` follows the SB3 convention: the returned
-    (N, n + 2 m + 1) array holds the estimate x̂, the current period's ramp (δ at its start and
-    end, rad) and the row's step within the period; passed back in, it replaces the policy's
-    own. Warm starts are kept internally (they change speed, not results beyond ``eps``).
+    (N, n + 2 m + 1 + 6) array holds the estimate x̂, the current period's ramp (δ at its start
+    and end, rad), the row's step within the period and the last measurement (applied δ, then
+    β, p, r, φ; the estimator's next update uses it); passed back in, it replaces the policy's
+    own, also for a subset of the rows (:func:`highalpha_env.rollout.take_rows`). Warm starts are kept internally (they change speed, not results beyond ``eps``).
     """
 
     def __init__(self, core, Q=None, R=None, *, horizon_s: float | None = None, horizon_factor: float = 5.0,
@@ -336,6 +337,7 @@ class MPCPolicy:
         self.obs_layout = u.observation_names
         self._y = obs_index(self.obs_layout, ("beta", "p", "r", "phi"))
         self._d = obs_index(self.obs_layout, ("delta_t", "delta_a"))
+        self._ny = 6  # the estimator's measurement: applied δ_T, δ_a, then β, p, r, φ
         self._full = [self.obs_layout.index(s) for s in dyn.state_names] \
             if all(s in self.obs_layout for s in dyn.state_names) else None
         self.L = self.estimator = None
@@ -479,7 +481,7 @@ class MPCPolicy:
         ----------
         observation : (N, obs_dim) or (obs_dim,) array
             The env's observation (rad, rad/s; applied deflections in rad).
-        state : (N, n + 2 m + 1) or (N, n) array, optional
+        state : (N, n + 2 m + 7), (N, n + 2 m + 1) or (N, n) array, optional
             A state returned by a previous call (see the class notes), or an estimate x̂
             alone (rows then decide afresh).
         episode_start : (N,) bool array, optional
@@ -491,7 +493,7 @@ class MPCPolicy:
         -------
         actions : (N, act_dim) or (act_dim,) float64 array in [−1, 1]
             Commanded deflection / command scale (20°).
-        state : (N, n + 2 m + 1) array
+        state : (N, n + 2 m + 7) array
         """
         obs = np.asarray(observation, float)
         single = obs.ndim == 1
@@ -654,15 +656,19 @@ class MPCPolicy:
         self._ws_ok = np.zeros(N, dtype=bool)
 
     def _get_state(self):
-        return np.hstack([self._xhat, self._plan0, self._plan1, self._phase[:, None]])
+        # the last measurement (applied δ, then y) goes with the state: the estimator's next
+        # update needs it, also for a batch whose rows were taken out (rollout.fly_decided)
+        last = self._last if self._last is not None else np.full((len(self._xhat), self._ny), np.nan)
+        return np.hstack([self._xhat, self._plan0, self._plan1, self._phase[:, None], last])
 
     def _set_state(self, s, N):
         """Adopt a state from :meth:`predict`, or an estimate x̂ alone ((N, n), the state of
         :class:`agents.linear.LinearPolicy`): then every row decides afresh."""
-        n, m = self.n, self.m
-        if s.shape not in ((N, n + 2 * m + 1), (N, n)):
-            raise ValueError(f"state must have shape ({N}, {n + 2 * m + 1}) (x̂, ramp start, ramp end, "
-                             f"step) or ({N}, {n}) (x̂ only), got {s.shape}")
+        n, m, k = self.n, self.m, self.n + 2 * self.m + 1
+        if s.shape not in ((N, k + self._ny), (N, k), (N, n)):
+            raise ValueError(f"state must have shape ({N}, {k + self._ny}) (x̂, ramp start, ramp end, step, "
+                             f"last measurement), ({N}, {k}) (without the last measurement) or ({N}, {n}) "
+                             f"(x̂ only), got {s.shape}")
         if self._rows != N:
             self._new_rows(N)
         self._xhat = s[:, :n].copy()
@@ -670,7 +676,9 @@ class MPCPolicy:
             self._phase[:] = 0
             return
         self._plan0, self._plan1 = s[:, n:n + m].copy(), s[:, n + m:n + 2 * m].copy()
-        self._phase = np.rint(s[:, -1]).astype(int) % self.hold
+        self._phase = np.rint(s[:, k - 1]).astype(int) % self.hold
+        if s.shape[1] == k + self._ny and np.all(np.isfinite(s[:, k:])):
+            self._last = s[:, k:].copy()
 
     # ------------------------------------------------------------------ analysis
     def closed_loop_poles(self) -> np.ndarray:

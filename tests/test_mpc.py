@@ -294,6 +294,30 @@ def test_episode_start_restarts_a_row_at_once(core):
     assert not np.allclose(act[1], 0.0)  # a real decision was taken
 
 
+def test_rows_taken_out_of_the_batch_fly_as_in_the_full_batch(core):
+    """The fast region maps drop settled rows (rollout.fly_decided, take_rows on the state): the
+    rows that stay must get the same actions as in the full batch, estimator update included
+    (the last measurement travels in the state)."""
+    from highalpha_env.rollout import take_rows
+    rng = np.random.default_rng(4)
+    N = 3
+    obs = [np.hstack([rng.normal(scale=0.1, size=(N, 4)), rng.normal(scale=0.05, size=(N, 2))]) for _ in range(12)]
+    full, part = MPCPolicy(core), MPCPolicy(core)
+    s_full = s_part = None
+    keep = np.array([True, False, True])
+    for k, o in enumerate(obs):
+        start = np.full(N, k == 0)
+        a_full, s_full = full.predict(o, state=s_full, episode_start=start)
+        if k < 7:
+            a_part, s_part = part.predict(o, state=s_part, episode_start=start)
+            continue
+        if k == 7:  # mid decision period (hold 5): the plan and phase must carry over too
+            s_part = take_rows(s_part, keep, N)
+        a_part, s_part = part.predict(o[keep], state=s_part, episode_start=start[keep])
+        np.testing.assert_allclose(a_part, a_full[keep], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(s_part[:, :core.n], s_full[keep, :core.n], rtol=0, atol=1e-14)
+
+
 def test_estimate_is_the_lqr_estimators_and_lag_prior_sets_its_start(core):
     """The MPC estimates the lag states with the Kalman estimator of the LQR (agents.linear): from
     the same measurements both hold the same x̂ at every step; ``lag_prior="quasi-steady"`` only
