@@ -129,6 +129,18 @@ def test_unconstrained_limit_is_the_lqr_of_the_same_cost(core, mpc):
         assert np.min(np.abs(got - p)) < 0.05 * abs(p) + 0.02
 
 
+def test_convergence_horizon_is_ten_of_its_own_slowest_time_constants(core, mpc):
+    """The regions' convergence criterion flies the MPC for 10 × the slowest time constant of its
+    own unconstrained closed loop and estimator (not the paper's LQR's 734 s); that constant is
+    the slowest of :meth:`closed_loop_poles`, and the loop is faster than the open-loop spiral."""
+    from highalpha_env.analysis.regions import convergence_horizon
+    tau = mpc.slowest_time_constant_s()
+    assert tau == pytest.approx(1.0 / np.min(-mpc.closed_loop_poles().real))
+    assert convergence_horizon(mpc, core) == pytest.approx(10.0 * tau, abs=core.dt)
+    spiral = np.min(np.abs(np.linalg.eigvals(core.dyn.A).real))
+    assert 1.0 / tau > spiral  # the MPC speeds up the slowest open-loop root
+
+
 # ---------------------------------------------------------------- limits (property test)
 @pytest.mark.parametrize("hold_mode", ["ramp", "zero-order"])
 def test_commands_respect_amplitude_and_rate_limits(core, hold_mode):
@@ -166,8 +178,9 @@ def test_stabilises_start_like_states(core, mpc):
 
 
 # ---------------------------------------------------------------- coverage
-def test_attraction_covers_the_controllable_region(core):
-    """On a 9 × 9 lattice of the (β, p) slice with a developed sideslip (lag states
+@pytest.mark.parametrize("axis", ["p", pytest.param("r", marks=pytest.mark.slow)])  # r: +50 s
+def test_attraction_covers_the_controllable_region(core, axis):
+    """On a 9 × 9 lattice of the (β, p) and the (β, r) slice with a developed sideslip (lag states
     quasi-steady, and the estimator's lag prior the same), whose controllable region is a
     bounded band inside the window, MPC brings
     ≥ 95 % of the controllable points to trim (converged = in the ball and shrinking) and none
@@ -185,10 +198,10 @@ def test_attraction_covers_the_controllable_region(core):
     beta_ext = region.radius(e_beta)  # rad: the band's half width along β
     g = 9
     betas = (np.arange(g) + 0.5) / g * 2.6 * beta_ext - 1.3 * beta_ext
-    ps = np.radians((np.arange(g) + 0.5) / g * 240.0 - 120.0)
+    ps = np.radians((np.arange(g) + 0.5) / g * 240.0 - 120.0)  # ±120°/s of p or r
     Bb, Pp = np.meshgrid(betas, ps, indexing="xy")
     X = np.zeros((g * g, core.n))
-    X[:, 0], X[:, 1] = Bb.ravel(), Pp.ravel()
+    X[:, 0], X[:, core.state_names.index(axis)] = Bb.ravel(), Pp.ravel()
     X = quasi_steady(core, X)
     ctrl = np.array([region.radius(x) > 1.0 for x in X])
     assert 0.2 < ctrl.mean() < 0.9  # bounded inside the window: the test can fail both ways
@@ -208,24 +221,59 @@ def test_attraction_covers_the_controllable_region(core):
 
 
 # ---------------------------------------------------------------- options and conventions
-@pytest.mark.xfail(strict=True, reason="written on the delta65 v1 tables; on v2 the soft-limited MPC banks to "
-                   "141 deg from this start (the plain one beyond 75 deg): mpc-envelope does not yet keep the "
-                   "bank inside the envelope on v2 (reported in the session note, not tuned away)")
+def min_peak_bank_deg(core, x0, horizon_s=40.0, h=0.1):
+    """The smallest peak |φ| (deg) of any admissible return to trim from ``x0``: an LP (HiGHS)
+    over deflections held for h on the exact zero-order-hold model, |δ| ≤ δ_max, |Δδ| ≤ δ̇_max h,
+    from δ = 0, x(horizon) = 0, minimising max_k |φ(k h)|. A lower bound (up to the sampling)
+    on the bank of every controller's recovery, soft-limited MPC included."""
+    from scipy.linalg import expm
+    from scipy.optimize import linprog
+    A, B = core.dyn.A, core.dyn.B
+    n, m = B.shape
+    N = round(horizon_s / h)
+    E = expm(np.block([[A, B], [np.zeros((m, n + m))]]) * h)
+    Ad, Bd = E[:n, :n], E[:n, n:]
+    nv = N * m + 1  # deflections, then the peak bank L
+    Xc, xp, rows, rhs = np.zeros((n, N * m)), np.array(x0, float), [], []
+    for k in range(N):
+        Xc, xp = Ad @ Xc, Ad @ xp
+        Xc[:, k * m:(k + 1) * m] += Bd
+        for sgn in (1.0, -1.0):  # ±φ_k ≤ L
+            rows.append(np.concatenate([sgn * Xc[3], [-1.0]]))
+            rhs.append(-sgn * xp[3])
+    D = np.eye(N * m) - np.eye(N * m, k=-m)  # δ_k − δ_{k−1}, δ_{−1} = 0
+    rate = np.tile(core.actuators.rate_rad_s * h, N)
+    Dv = np.hstack([D, np.zeros((N * m, 1))])
+    res = linprog(np.eye(1, nv, nv - 1)[0], A_ub=np.vstack([rows, Dv, -Dv]), b_ub=np.concatenate([rhs, rate, rate]),
+                  A_eq=np.hstack([Xc, np.zeros((n, 1))]), b_eq=-xp, method="highs",
+                  bounds=[(-d, d) for d in np.tile(core.actuators.max_rad, N)] + [(0, None)])
+    assert res.status == 0, res.message
+    return float(np.degrees(res.x[-1]))
+
+
 def test_soft_bank_limit_keeps_the_recovery_inside_the_envelope(core):
-    """From a sideslip with roll rate that the plain MPC recovers through a bank beyond the 60°
-    departure limit, the soft |φ| ≤ 55° limit keeps the bank inside the departure limit and
-    still recovers; starts that never reach the limit fly the same either way."""
-    X = np.zeros((2, core.n))
-    X[:, 0] = np.radians(20.0)
-    X[0, 1] = np.radians(30.0)  # banks far: the case the limit is for
-    _, plain, _ = fly(MPCPolicy(core), core, X, 30.0)
-    _, soft, _ = fly(MPCPolicy(core, soft_limits=SOFT_LIMITS), core, X, 30.0)
+    """``mpc-envelope`` (soft |φ| ≤ 55°, |r| ≤ 55°/s): from a sideslip that the plain MPC recovers
+    through a bank beyond the 60° departure limit, but that admits a recovery well inside it (the
+    LP bound), the soft limit keeps the bank inside the departure limit and still recovers; a
+    start that never reaches the limit flies the same either way; and from a start where every
+    admissible recovery banks far past the limit (β 20°, p 30°/s: the LP bound is > 100°, so no
+    controller can keep this one inside), the soft-limited MPC still recovers: the limit gives
+    way instead of trapping the aircraft at it (a single slack for the whole horizon held the
+    bank at 140° with the aileron saturated; delta65 v2)."""
+    X = np.zeros((3, core.n))
+    X[:, 0] = np.radians([20.0, 10.0, 20.0])
+    X[2, 1] = np.radians(30.0)
+    lp = [min_peak_bank_deg(core, x) for x in X]
+    assert lp[0] < 45.0 and lp[2] > 100.0  # the premise: row 0 can be held inside, row 2 cannot
+    _, plain, _ = fly(MPCPolicy(core), core, X, 60.0)
+    _, soft, _ = fly(MPCPolicy(core, soft_limits=SOFT_LIMITS), core, X, 60.0)
     phi_plain = np.degrees(np.abs(plain[:, :, 3]).max(axis=0))
     phi_soft = np.degrees(np.abs(soft[:, :, 3]).max(axis=0))
-    assert phi_plain[0] > 75.0  # the plain MPC does bank beyond the limit here
+    assert phi_plain[0] > 60.0  # the plain MPC departs by bank here: the case the limit is for
     assert phi_soft[0] < 60.0
     assert phi_plain[1] < 55.0 and phi_soft[1] == pytest.approx(phi_plain[1], abs=0.5)
-    assert np.all(np.abs(soft[-1, :, :3]) < BALL[:3])
+    assert phi_soft[2] >= lp[2] - 1.0  # nothing beats the LP bound (up to its 0.1 s sampling)
+    assert np.all(np.abs(soft[-1, :, :4]) < BALL)  # every row back at trim, the infeasible one too
 
 
 def test_episode_start_restarts_a_row_at_once(core):
@@ -244,6 +292,30 @@ def test_episode_start_restarts_a_row_at_once(core):
     ref, _ = MPCPolicy(core).predict(obs2[1:2], episode_start=np.ones(1, bool))
     np.testing.assert_allclose(act[1], ref[0], atol=1e-9)
     assert not np.allclose(act[1], 0.0)  # a real decision was taken
+
+
+def test_rows_taken_out_of_the_batch_fly_as_in_the_full_batch(core):
+    """The fast region maps drop settled rows (rollout.fly_decided, take_rows on the state): the
+    rows that stay must get the same actions as in the full batch, estimator update included
+    (the last measurement travels in the state)."""
+    from highalpha_env.rollout import take_rows
+    rng = np.random.default_rng(4)
+    N = 3
+    obs = [np.hstack([rng.normal(scale=0.1, size=(N, 4)), rng.normal(scale=0.05, size=(N, 2))]) for _ in range(12)]
+    full, part = MPCPolicy(core), MPCPolicy(core)
+    s_full = s_part = None
+    keep = np.array([True, False, True])
+    for k, o in enumerate(obs):
+        start = np.full(N, k == 0)
+        a_full, s_full = full.predict(o, state=s_full, episode_start=start)
+        if k < 7:
+            a_part, s_part = part.predict(o, state=s_part, episode_start=start)
+            continue
+        if k == 7:  # mid decision period (hold 5): the plan and phase must carry over too
+            s_part = take_rows(s_part, keep, N)
+        a_part, s_part = part.predict(o[keep], state=s_part, episode_start=start[keep])
+        np.testing.assert_allclose(a_part, a_full[keep], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(s_part[:, :core.n], s_full[keep, :core.n], rtol=0, atol=1e-14)
 
 
 def test_estimate_is_the_lqr_estimators_and_lag_prior_sets_its_start(core):
