@@ -55,16 +55,23 @@ _COMMON = {
 HYPERPARAMS = {
     "sac": {
         **_COMMON,
-        "n_envs": 8,
-        "learning_rate": 1e-3,
-        "buffer_size": 300_000,
-        "learning_starts": 5_000,  # decisions of uniform random actions first (wide exploration)
-        "batch_size": 256,
-        "gamma": 0.98,          # per decision (0.1 s): a 5 s horizon, 1.7 time constants of the unstable mode
-        "tau": 0.01,
+        # many rows, few gradient steps per decision: a gradient step (batch 512, [64, 64]) costs
+        # ~12 ms on one core, 32 rows of the batched env ~1 ms, so wall time goes to the updates
+        # and the rows buy fresh, decorrelated data for free (README pilots s1-s3)
+        "n_envs": 32,
+        "learning_rate": 1e-3,  # 3e-4 had only 0.38 success at 150 k decisions (s2); 1e-3: 0.96 at 200 k (s3)
+        "buffer_size": 1_000_000,  # every decision of a 300 k run is kept
+        "learning_starts": 2_000,  # decisions of uniform random actions first (63 per row)
+        "batch_size": 512,
+        "gamma": 0.99,          # per decision (0.1 s): a 10 s horizon, as PPO
+        "tau": 0.005,
         "train_freq": 1,        # vector steps (of n_envs decisions) between updates ...
-        "gradient_steps": 4,    # ... and gradient steps per update: 0.5 per decision
-        "ent_coef": "auto",
+        "gradient_steps": 4,    # ... and gradient steps per update: 0.125 per decision
+        "ent_coef": "auto_0.02",  # auto-tuned from 0.02: from SB3's 1.0 the entropy bonus (~2 per decision)
+                                  # outweighs the cost (~0.25 per decision) for ~10 k gradient steps (s1)
+        "target_entropy": "auto",  # SB3's −dim(action) = −2
+        "use_sde": False,       # generalised state-dependent exploration
+        "sde_sample_freq": -1,
     },
     "ppo": {
         **_COMMON,
