@@ -85,7 +85,8 @@ HYPERPARAMS = {
         "gamma": 0.99,          # per decision: a 10 s horizon
         "gae_lambda": 0.95,
         "clip_range": 0.2,
-        "ent_coef": 0.0,
+        "ent_coef": 0.01,       # entropy bonus: without it the action std collapsed (0.37 -> 0.05 at 1 M) and
+                                # seeds 1, 2 stalled at 0.82 / 0.89 success; with it seed 1 reached 0.98 (pilots)
         "log_std_init": -1.0,   # initial action std 0.37 of the ±20° range
         "use_sde": False,       # generalised state-dependent exploration (temporally correlated noise)
         "sde_sample_freq": -1,
