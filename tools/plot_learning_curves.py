@@ -95,7 +95,9 @@ def plot(runs: list[dict], out: Path, baseline: dict | None = None) -> None:
             ax.set_xlabel(xlabel)
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3)
-    axs[0, 0].legend(fontsize=8, loc="best")
+    # one legend for all panels, below them: inside a panel it hides the curves
+    handles, labels = axs[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncols=min(3, len(labels)))
     fig.suptitle("Learning curves (eval callback of train.py: mean over seeds, band = min–max)")
     fig.savefig(out, dpi=110)
 
