@@ -237,6 +237,28 @@ def test_train_writes_a_model_that_loads_and_predicts(tiny_ppo):
     assert (tiny_ppo / "last.zip").is_file() and load_policy(tiny_ppo / "last.zip").proc.n_stack == meta["policy"]["n_stack"]
 
 
+def test_train_sac_passes_its_recipe_to_sb3(tmp_path):
+    """train.py --algo sac: the SAC hyperparameters of the recipe reach SB3 (the JSON and the
+    zip agree), the model loads and flies, and the learning curve is written. Breaks if a SAC
+    key (entropy target, gSDE, the initial entropy coefficient) were dropped on the way."""
+    r = subprocess.run([sys.executable, "train.py", "--algo", "sac", "--steps", "600", "--seed", "1",
+                        "--out", str(tmp_path), "--no-progress", "--set", "n_envs=4", "--set", "learning_starts=100",
+                        "--set", "batch_size=64", "--set", "target_entropy=-1.5", "--eval-freq", "300"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    zp = tmp_path / "sac_unsteady_a40.zip"
+    meta = json.loads(zp.with_suffix(".json").read_text())
+    hp = meta["hyperparameters"]
+    assert set(hp) == set(HYPERPARAMS["sac"]) and hp["target_entropy"] == -1.5 and hp["n_envs"] == 4
+    pol = load_policy(zp)
+    m = pol.model
+    assert m.target_entropy == -1.5 and m.batch_size == 64 and m.use_sde == hp["use_sde"]
+    assert m.gamma == hp["gamma"] and m.learning_starts == 100
+    assert [h["timesteps"] for h in meta["learning_curve"]] == [0, 300, 600]
+    a, _ = pol.predict(np.zeros((3, 6)), episode_start=np.ones(3, bool))
+    assert a.shape == (3, 2) and np.all(np.abs(a) <= 1)
+
+
 def test_batched_predict_keeps_one_history_per_row(tiny_ppo):
     """Rows of a batch see their own history (SB3's explicit state): the batch equals each row
     flown alone, and a restart of one row does not touch the others."""
