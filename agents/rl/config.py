@@ -86,7 +86,8 @@ HYPERPARAMS = {
         "gae_lambda": 0.95,
         "clip_range": 0.2,
         "ent_coef": 0.01,       # entropy bonus: without it the action std collapsed (0.37 -> 0.05 at 1 M) and
-                                # seeds 1, 2 stalled at 0.82 / 0.89 success; with it seed 1 reached 0.98 (pilots)
+                                # seeds 1, 2 stalled at 0.83 / 0.89 success on the evaluation starts; with it
+                                # seed 1 reached 0.98 at 1 M, seed 2 only by 2 M (README pilots p9, p10)
         "log_std_init": -1.0,   # initial action std 0.37 of the ±20° range
         "use_sde": False,       # generalised state-dependent exploration (temporally correlated noise)
         "sde_sample_freq": -1,
