@@ -61,16 +61,23 @@ _COMMON = {
 HYPERPARAMS = {
     "sac": {
         **_COMMON,
-        "n_envs": 8,
-        "learning_rate": 1e-3,
-        "buffer_size": 300_000,
-        "learning_starts": 5_000,  # decisions of uniform random actions first (wide exploration)
-        "batch_size": 256,
-        "gamma": 0.98,          # per decision (0.1 s): a 5 s horizon, 1.7 time constants of the unstable mode
-        "tau": 0.01,
+        # many rows, few gradient steps per decision: a gradient step (batch 512, [64, 64]) costs
+        # ~12 ms on one core, 32 rows of the batched env ~1 ms, so wall time goes to the updates
+        # and the rows buy fresh, decorrelated data for free (README pilots s1-s3)
+        "n_envs": 32,
+        "learning_rate": 1e-3,  # 3e-4 had only 0.38 success at 150 k decisions (s2); 1e-3: 0.96 at 200 k (s3)
+        "buffer_size": 1_000_000,  # every decision of a 300 k run is kept
+        "learning_starts": 2_000,  # decisions of uniform random actions first (63 per row)
+        "batch_size": 512,
+        "gamma": 0.99,          # per decision (0.1 s): a 10 s horizon, as PPO
+        "tau": 0.005,
         "train_freq": 1,        # vector steps (of n_envs decisions) between updates ...
-        "gradient_steps": 4,    # ... and gradient steps per update: 0.5 per decision
-        "ent_coef": "auto",
+        "gradient_steps": 4,    # ... and gradient steps per update: 0.125 per decision
+        "ent_coef": "auto_0.02",  # auto-tuned from 0.02: from SB3's 1.0 the entropy bonus (~2 per decision)
+                                  # outweighs the cost (~0.25 per decision) for ~10 k gradient steps (s1)
+        "target_entropy": "auto",  # SB3's −dim(action) = −2
+        "use_sde": False,       # generalised state-dependent exploration
+        "sde_sample_freq": -1,
     },
     "ppo": {
         **_COMMON,
@@ -84,7 +91,9 @@ HYPERPARAMS = {
         "gamma": 0.99,          # per decision: a 10 s horizon
         "gae_lambda": 0.95,
         "clip_range": 0.2,
-        "ent_coef": 0.0,
+        "ent_coef": 0.01,       # entropy bonus: without it the action std collapsed (0.37 -> 0.05 at 1 M) and
+                                # seeds 1, 2 stalled at 0.83 / 0.89 success on the evaluation starts; with it
+                                # seed 1 reached 0.98 at 1 M, seed 2 only by 2 M (README pilots p9, p10)
         "log_std_init": -1.0,   # initial action std 0.37 of the ±20° range
         "use_sde": False,       # generalised state-dependent exploration (temporally correlated noise)
         "sde_sample_freq": -1,
