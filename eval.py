@@ -14,7 +14,7 @@ the shipped policies in ``agents/pretrained/``, or any SB3 zip by path; every na
   :func:`highalpha_env.analysis.regions.attraction_mask`: the **attraction fraction**, and the
   number of attracted points outside the open-loop controllable region (a bug unless 0), by
   the env's task criterion; and beside it the paper's measure, ``attraction_fraction_convergence``
-  and ``coverage_convergence`` (:func:`convergence_figures`: the defaults of ``highalpha regions``);
+  and ``coverage_convergence`` (:class:`agents.region_cases.ConvergenceFigures`: the defaults of ``highalpha regions``);
 * a random test set of ``test-n`` starts from the env's START distribution (fixed seed):
   **success rate**, **mean recovery time** (s, of the recovered starts), departure rate and
   control effort (RMS applied deflection and total actuator travel, deg),
@@ -74,7 +74,7 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
         Also return the slice, the controllable mask and each attraction mask (a slow
         controller's on its own ``mpc_grid`` lattice of the same window).
     design : dict, optional
-        Design on another model than the plant ``model`` (:func:`design_core`'s keywords
+        Design on another model than the plant ``model`` (:func:`agents.registry.design_core`'s keywords
         ``model``, ``k``, ``fit``): the controllers are designed on (or, learned ones, trained
         on) it and flown on ``model``; the JSON gets ``"design_model"`` (that dict).
     mpc_grid : int
@@ -89,7 +89,8 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
         A classical controller that cannot be built (e.g. pole placement when (A, B) is not
         controllable) has ``{"error": message}`` instead; a learned one that cannot be loaded raises.
     """
-    from agents.registry import CLASSICAL, controller_label, is_slow, make_controller
+    from agents.region_cases import ConvergenceFigures
+    from agents.registry import CLASSICAL, controller_label, design_core, is_slow, make_controller
     from agents.rl.policy import trained_on
     from highalpha_env.analysis.regions import Slice, attraction_mask, controllable_mask, outside_count
     from highalpha_env.env import START, sample_initial_states
@@ -126,6 +127,7 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
     if design is not None:
         out["design_model"] = design_json(**design)
     masks = {}
+    judges = {}  # the convergence figures' plant, lattice and controllable mask, per lattice size
     for label, pol in built.items():
         if isinstance(pol, Exception):
             out["controllers"][label] = {"error": str(pol)}
@@ -137,11 +139,13 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
             log(f"{label:>8}: slow controller, {s_c.grid}x{s_c.grid} lattices (--mpc-grid) ...")
         att = attraction_mask(pol, core, s_c, "task")
         figs = fly(pol, core, x_test).summary()
+        if s_c.grid not in judges:
+            judges[s_c.grid] = ConvergenceFigures(model, alpha, slice_, s_c.grid)
         masks[label] = att
         out["controllers"][label] = {
             "grid": s_c.grid, "attraction_fraction": float(att.mean()), **figs,
             "attracted_outside_controllable": outside_count(att, c_c, s_c.grid),
-            **convergence_figures(pol, model, alpha, slice_, s_c.grid),
+            **judges[s_c.grid].figures(pol),
             "wall_s": round(time.perf_counter() - t0, 1)}
         if getattr(pol, "meta", None):
             m = pol.meta
@@ -155,50 +159,6 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
         log(f"{label:>8}: attraction {att.mean():.3f}, success {figs['success_rate']:.3f}, "
             f"coverage (convergence) {c['coverage_convergence']:.3f} [{time.perf_counter() - t0:.1f} s]")
     return (out, sl, ctrl, masks) if return_masks else out
-
-
-def convergence_figures(policy, model: str, alpha: float, slice_: str, grid: int) -> dict:
-    """The paper's measure beside the task's: ``attraction_fraction_convergence``,
-    ``coverage_convergence`` and the flight time ``horizon_s_convergence`` (s) of ``policy`` in
-    the defaults of ``highalpha regions`` 
-    (convergence criterion, developed sideslip, estimator at the measured states, a window of
-    1.3 × the controllable region's extent; README, "Controllability and attraction regions").
-
-    The policy is flown on a core without the departure envelope (same model and α0 as its
-    design) for 10 × the slowest time constant of its design closed loop: a linear design's
-    (gain ``K``) or the MPC's unconstrained loop (``slowest_time_constant_s()``); one without
-    a design closed loop (a learned policy) as long as the paper's LQR.
-    """
-    from agents.region_cases import has_design_loop
-    from agents.registry import make_controller
-    from highalpha_env.analysis.regions import (Slice, attraction_mask, auto_bounds, controllable_mask,
-                                                convergence_horizon, coverage)
-    from highalpha_env.analysis.regions_cli import DEFAULTS, case_core
-
-    core = case_core(model, alpha, criterion="convergence")
-    lag = DEFAULTS["lag_start"]
-    sl = Slice.make(slice_, auto_bounds(core.dyn, slice_, lag_start=lag), grid, core.state_names, lag)
-    ctrl = controllable_mask(core.dyn, sl, "tv,aileron", True)
-    # a design's own closed loop sets its horizon only on the model it was designed on (design vs plant)
-    own = has_design_loop(policy) and getattr(policy, "dyn", None) is not None \
-        and policy.dyn.state_names == core.state_names and policy.dyn.aero.name == core.dyn.aero.name
-    H = None if own else convergence_horizon(make_controller("lqr", core), core)
-    if not own and getattr(policy, "K", None) is not None:  # its K is not the plant's: judged like a learned one
-        policy = PredictOnly(policy)
-    att, H = attraction_mask(policy, core, sl, "convergence", horizon_s=H, return_horizon=True)
-    return {"attraction_fraction_convergence": float(att.mean()), "coverage_convergence": coverage(att, ctrl),
-            "horizon_s_convergence": float(H)}
-
-
-class PredictOnly:
-    """A policy's ``predict`` alone: a design flown on another model than its own is judged, like a
-    learned policy, without the design closed loop's Lyapunov function (its K does not fit the plant)."""
-
-    def __init__(self, policy):
-        self.policy, self.name = policy, getattr(policy, "name", "policy")
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        return self.policy.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
 def format_table(out: dict) -> str:
@@ -355,27 +315,6 @@ def entity_name(label: str) -> str:
 
 
 # ------------------------------------------------------------------ design on one model, fly on another
-def design_core(model: str = "derivative", alpha: float = 40.0, k: float | None = None, fit: str | None = None):
-    """The core the controllers are designed on (``--design-model``): a model name (with ``k`` for
-    the derivative model) or ``model="fitted"`` with ``fit`` a JSON of ``highalpha sysid fit
-    --save-model`` (or of ``explain --json``), read by ``FittedAero.from_json``."""
-    from highalpha_env.rollout import make_core
-
-    if model == "fitted" or fit is not None:
-        if fit is None or model not in ("fitted", None):
-            raise ValueError("a fitted design model needs --design-model fitted with --design-fit F.json "
-                             f"(got model {model!r}, fit {fit!r})")
-        if k is not None:
-            raise ValueError("--design-k applies to the derivative model, not to a fitted one")
-        from highalpha_env.sysid.model import FittedAero
-
-        aero = FittedAero.from_json(json.loads(Path(fit).read_text()), name=f"fitted:{Path(fit).stem}")
-        return make_core(alpha=alpha, aero=aero)
-    if k is not None and model != "derivative":
-        raise ValueError(f"--design-k applies to the derivative model, not to {model!r}")
-    return make_core(model, alpha, **({"k": float(k)} if k is not None else {}))
-
-
 def design_json(model: str = "derivative", k: float | None = None, fit: str | None = None) -> dict:
     """``"design_model"`` of the eval JSON: ``{"model", "k", "fit"}`` (k: derivative model only; fit: path)."""
     if model == "derivative" and k is None:
@@ -542,6 +481,8 @@ def robust_arguments_checked(ap, args):
     if args.design_k is not None and args.design_model != "derivative":
         ap.error("--design-k needs --design-model derivative")
     design = {"model": args.design_model, "k": args.design_k, "fit": args.design_fit}
+    from agents.registry import design_core
+
     try:
         design_core(alpha=args.alpha, **design)
     except (ValueError, OSError) as e:

@@ -1,5 +1,6 @@
 """One region case for a controller named in the registry: the code behind ``highalpha
-regions`` and the region sweeps (``agents.sweeps``).
+regions`` and the region sweeps (``agents.sweeps``); and :class:`ConvergenceFigures`, the
+paper's measure per policy that ``eval.py`` and ``tools/design_vs_plant.py`` report.
 
 It lives in ``agents`` because it needs the controller registry; the region library
 (:mod:`highalpha_env.analysis.regions`) flies a policy object and never imports ``agents``.
@@ -7,8 +8,11 @@ It lives in ``agents`` because it needs the controller registry; the region libr
 
 from __future__ import annotations
 
-from highalpha_env.analysis.regions import (BOUNDS_MODES, CRITERIA, LAG_STARTS, Slice, auto_bounds,
-                                            convergence_horizon, region_case)
+from functools import cached_property
+
+from highalpha_env.analysis.regions import (BOUNDS_MODES, CRITERIA, LAG_STARTS, Slice, attraction_mask,
+                                            auto_bounds, controllable_mask, convergence_horizon, coverage,
+                                            region_case)
 from highalpha_env.rollout import ESTIMATOR_STARTS, make_core
 
 from .registry import check_controller_name, make_controller
@@ -56,3 +60,63 @@ def run_regions(alpha=40.0, model="unsteady", controller="lqr", inputs="tv,ailer
                                  criterion, estimator_start, horizon_s)
     out["observe"] = observe
     return (out, sl, ctrl, att) if return_masks else out
+
+
+class ConvergenceFigures:
+    """The paper's measure beside the task's on one plant: ``attraction_fraction_convergence``,
+    ``coverage_convergence`` and the flight time ``horizon_s_convergence`` (s) of a policy in the
+    defaults of ``highalpha regions`` (convergence criterion, developed sideslip, estimator at the
+    measured states, a window of 1.3 × the controllable region's extent; README, "Controllability
+    and attraction regions"). The core (no departure envelope), the lattice and the controllable
+    mask are built once for every policy flown.
+
+    A policy is flown for 10 × the slowest time constant of its design closed loop
+    (:func:`has_design_loop`: a linear design's gain ``K`` or the MPC's unconstrained loop) when
+    it was designed on this plant's model; otherwise (a learned policy, or a design flown on
+    another model, whose K does not fit the plant) as long as the plant's paper LQR.
+
+    Parameters
+    ----------
+    model : str
+        Plant model.
+    alpha : float
+        Trim angle of attack, deg.
+    slice_ : str
+        Two of beta, p, r, phi.
+    grid : int
+        Lattice points per slice axis.
+    """
+
+    def __init__(self, model: str, alpha: float, slice_: str = "beta,p", grid: int = 41):
+        self.core = core = case_core(model, alpha, criterion="convergence")
+        lag = "quasi-steady"  # the default lag start of highalpha regions (run_regions)
+        self.sl = Slice.make(slice_, auto_bounds(core.dyn, slice_, lag_start=lag), grid, core.state_names, lag)
+        self.ctrl = controllable_mask(core.dyn, self.sl, "tv,aileron", True)
+
+    @cached_property
+    def paper_lqr_horizon_s(self) -> float:
+        """Convergence horizon of the plant's paper LQR, s (for policies without their own loop)."""
+        return convergence_horizon(make_controller("lqr", self.core), self.core)
+
+    def figures(self, policy) -> dict:
+        """``{"attraction_fraction_convergence", "coverage_convergence", "horizon_s_convergence"}`` of ``policy``."""
+        dyn = self.core.dyn
+        own = has_design_loop(policy) and getattr(policy, "dyn", None) is not None \
+            and policy.dyn.state_names == dyn.state_names and policy.dyn.aero.name == dyn.aero.name
+        if not own and getattr(policy, "K", None) is not None:  # its K is not the plant's: judged like a learned one
+            policy = PredictOnly(policy)
+        att, H = attraction_mask(policy, self.core, self.sl, "convergence",
+                                 horizon_s=None if own else self.paper_lqr_horizon_s, return_horizon=True)
+        return {"attraction_fraction_convergence": float(att.mean()), "coverage_convergence": coverage(att, self.ctrl),
+                "horizon_s_convergence": float(H)}
+
+
+class PredictOnly:
+    """A policy's ``predict`` alone: a design flown on another model than its own is judged, like a
+    learned policy, without the design closed loop's Lyapunov function (its K does not fit the plant)."""
+
+    def __init__(self, policy):
+        self.policy, self.name = policy, getattr(policy, "name", "policy")
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.policy.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)

@@ -226,24 +226,31 @@ class NonlinearLag:
         else:
             r = dC * g
             r /= self.tau1
-        if self._has_k0:
-            r += self.k0
-        if self._has_k2:
-            r += self.k2 * dC * dC
-        if self._has_k3:
-            r += self.k3 * dC * dC * dC
-        if self._has_band and W is not None:
-            # w τ₁/τ (sign β k0_b c + sign β k2_b ΔC² + k3_b ΔC³), with the |β| factors shared
-            if self.k0_band != 0.0:
-                r += self.k0_band * sgcW
-            u = self.k3_band * W
-            u *= dC
-            if self.k2_band != 0.0:
-                u += self.k2_band * sgW
-            u *= dC
-            u *= dC
-            r += u
+        _add_polynomial(self, r, dC, W if self._has_band else None, sgW, sgcW)
         return r
+
+
+def _add_polynomial(lag, r, dC, W, sgW, sgcW):
+    """``r += k0 + k2 ΔC² + k3 ΔC³`` and, with ``W`` (the band weight w τ₁/τ; None: no band term),
+    ``w τ₁/τ (sign β k0_b c + sign β k2_b ΔC² + k3_b ΔC³)``: the polynomial terms of eq. (6), in
+    place on ``r`` (a row of :class:`NonlinearLagSet`'s (L, N) array or one lag's rates); the
+    |β| factors ``sgW`` = sign β W and ``sgcW`` = c sign β W are shared between lags."""
+    if lag._has_k0:
+        r += lag.k0
+    if lag._has_k2:
+        r += lag.k2 * dC * dC
+    if lag._has_k3:
+        r += lag.k3 * dC * dC * dC
+    if W is not None:
+        if lag.k0_band != 0.0:
+            r += lag.k0_band * sgcW
+        u = lag.k3_band * W
+        u *= dC
+        if lag.k2_band != 0.0:
+            u += lag.k2_band * sgW
+        u *= dC
+        u *= dC
+        r += u
 
 
 def _sideslip_terms(lag, beta, a, tau: bool, att: bool, band: bool, signed: bool = True, centred: bool = True):
@@ -362,8 +369,6 @@ class NonlinearLagSet:
         col = lambda v: np.array(v, dtype=float)[:, None]  # noqa: E731  (L, 1): one row per lag
         return {"scale": col([g._bd_sat if g._has_sat else g.beta_d for g in lags]),
                 "tau1": col([g.tau1 for g in lags]),
-                "const": [(j, g) for j, g in enumerate(lags) if g._has_k0 or g._has_k2 or g._has_k3],
-                "band": [(j, g) for j, g in enumerate(lags) if g._has_band],
                 "att": [(j, g) for j, g in enumerate(lags) if g._fig7_att and g.att_beta != 0.0]}
 
     def rates_into(self, beta, cd, out, scale: float = 1.0, abs_beta=None, abs_max=None):
@@ -482,26 +487,8 @@ class NonlinearLagSet:
         else:
             r = dC * g
             r /= f["tau1"]
-        for j, lag in f["const"]:
-            d = dC[j]
-            if lag._has_k0:
-                r[j] += lag.k0
-            if lag._has_k2:
-                r[j] += lag.k2 * d * d
-            if lag._has_k3:
-                r[j] += lag.k3 * d * d * d
-        if W is not None:
-            for j, lag in f["band"]:
-                d = dC[j]
-                if lag.k0_band != 0.0:
-                    r[j] += lag.k0_band * sgcW
-                u = lag.k3_band * W
-                u *= d
-                if lag.k2_band != 0.0:
-                    u += lag.k2_band * sgW
-                u *= d
-                u *= d
-                r[j] += u
+        for j, lag in enumerate(self.lags):
+            _add_polynomial(lag, r[j], dC[j], W if lag._has_band else None, sgW, sgcW)
         np.divide(r.T, scale, out=out)
         corr = [None] * len(self.lags)
         if q is not None:

@@ -137,15 +137,21 @@ def tutorial_commands():
     return [l for l in m.group(1).splitlines() if l.strip() and not l.startswith("#")]
 
 
-def test_readme_tutorial_runs_as_written(tmp_path, monkeypatch, capsys):
-    cmds = tutorial_commands()
-    assert cmds and all(c.startswith("highalpha sysid ") for c in cmds)
+def run_all(cmds, tmp_path, monkeypatch, capsys):
+    """Run documented ``highalpha ...`` commands in order in ``tmp_path``; each must exit 0. Their stdouts."""
     monkeypatch.chdir(tmp_path)
     outs = []
     for c in cmds:
         rc, out, err = run(shlex.split(c)[1:], capsys)
         assert rc == 0, (c, err)
         outs.append(out)
+    return outs
+
+
+def test_readme_tutorial_runs_as_written(tmp_path, monkeypatch, capsys):
+    cmds = tutorial_commands()
+    assert cmds and all(c.startswith("highalpha sysid ") for c in cmds)
+    outs = run_all(cmds, tmp_path, monkeypatch, capsys)
     # what the README says happens: the conventional model fails, the tool names the vortex
     # time lag on Cl above 30°, the error falls to the noise
     explain_out = outs[[i for i, c in enumerate(cmds) if " explain " in c][-1]]
@@ -176,12 +182,7 @@ def test_second_tutorial_runs_as_written(tmp_path, monkeypatch, capsys):
     """docs/sysid_not_done.md: without lag2 the tool says C_l at 35° is not explained (two poles);
     with it, both time scales are added."""
     cmds = doc_commands(DOCS / "sysid_not_done.md", "sysid-tutorial-2")
-    monkeypatch.chdir(tmp_path)
-    outs = []
-    for c in cmds:
-        rc, out, err = run(shlex.split(c)[1:], capsys)
-        assert rc == 0, (c, err)
-        outs.append(out)
+    outs = run_all(cmds, tmp_path, monkeypatch, capsys)
     assert "NOT EXPLAINED" in outs[1] and "need two poles" in outs[1]
     assert not re.search(r"Cl:(hysteresis|lag_sideslip|static_nonlinear) @", outs[1])
     assert re.search(r"2\s+Cl:lag2 @ 35", outs[2]) and "NOT EXPLAINED" not in outs[2]
@@ -192,12 +193,7 @@ def test_flight_tutorial_runs_as_written(tmp_path, monkeypatch, capsys):
     the truth lacks (gyro noise in the regressors, tests/test_sysid_flight.py) is flagged
     confounded; unexcited aileron flagged."""
     cmds = doc_commands(DOCS / "sysid_flight.md", "sysid-flight")
-    monkeypatch.chdir(tmp_path)
-    outs = []
-    for c in cmds:
-        rc, out, err = run(shlex.split(c)[1:], capsys)
-        assert rc == 0, (c, err)
-        outs.append(out)
+    outs = run_all(cmds, tmp_path, monkeypatch, capsys)
     assert re.search(r"1\s+Cl:lag @ 35", outs[1]) and "Cl at alpha 35 [confounded]" not in outs[1]
     if re.search(r"Cn:lag2? @ 35", outs[1]):
         assert "Cn at alpha 35 [confounded] tau" in outs[1]

@@ -72,7 +72,7 @@ def make_fits(workdir: Path, log=print) -> dict:
 
 
 def designs(fits: dict) -> dict:
-    """{label: keywords of eval.design_core}."""
+    """{label: keywords of agents.registry.design_core}."""
     out = {f"derivative k={k:g}": {"model": "derivative", "k": k} for k in DERIVATIVE_KS}
     out["unsteady"] = {"model": "unsteady"}
     for label, p in fits.items():
@@ -81,61 +81,19 @@ def designs(fits: dict) -> dict:
 
 
 def _design_core(alpha, spec):
-    # eval.py is an entry point and is not imported (layering): the same construction
-    from highalpha_env.rollout import make_core
-    from highalpha_env.sysid.model import FallbackWarning, FittedAero
+    """:func:`agents.registry.design_core` of ``spec``, quiet about the fit's fallback warnings."""
+    from agents.registry import design_core
+    from highalpha_env.sysid.model import FallbackWarning
 
-    if spec["model"] == "fitted":
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FallbackWarning)
-            aero = FittedAero.from_json(json.loads(Path(spec["fit"]).read_text()))
-        return make_core(alpha=alpha, aero=aero)
-    return make_core(spec["model"], alpha, **({"k": spec["k"]} if "k" in spec else {}))
-
-
-class _Convergence:
-    """``eval.py``'s convergence figures on one plant (eval.py is an entry point and is not
-    imported: the same construction as its ``convergence_figures``), the plant's lattice, its
-    controllable mask and its paper-LQR horizon computed once for every cell."""
-
-    def __init__(self, model: str, alpha: float, grid: int):
-        from agents.region_cases import case_core
-        from agents.registry import make_controller
-        from highalpha_env.analysis.regions import Slice, auto_bounds, controllable_mask, convergence_horizon
-        from highalpha_env.analysis.regions_cli import DEFAULTS
-
-        self.core = core = case_core(model, alpha, criterion="convergence")
-        lag = DEFAULTS["lag_start"]
-        self.sl = Slice.make("beta,p", auto_bounds(core.dyn, "beta,p", lag_start=lag), grid, core.state_names, lag)
-        self.ctrl = controllable_mask(core.dyn, self.sl, "tv,aileron", True)
-        self.horizon = convergence_horizon(make_controller("lqr", core), core)
-
-    def figures(self, policy) -> dict:
-        from highalpha_env.analysis.regions import attraction_mask, coverage
-
-        core = self.core
-        # a design's own closed loop sets its horizon only on the model it was designed on
-        own = getattr(policy, "K", None) is not None and getattr(policy, "dyn", None) is not None \
-            and policy.dyn.state_names == core.state_names and policy.dyn.aero.name == core.dyn.aero.name
-        if not own and getattr(policy, "K", None) is not None:  # its K does not fit the plant: judged by predict
-            policy = _PredictOnly(policy)
-        att = attraction_mask(policy, core, self.sl, "convergence", horizon_s=None if own else self.horizon)
-        return {"attraction_fraction_convergence": float(att.mean()), "coverage_convergence": coverage(att, self.ctrl)}
-
-
-class _PredictOnly:
-    """A policy's ``predict`` alone (eval.py's ``PredictOnly``): no design Lyapunov function."""
-
-    def __init__(self, policy):
-        self.policy, self.name = policy, getattr(policy, "name", "policy")
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        return self.policy.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FallbackWarning)
+        return design_core(alpha=alpha, **spec)
 
 
 def study(alpha=40.0, grid=21, test_n=200, test_seed=2026, controllers=("lqr", "lqr-bryson", "place"),
           rl=("sac", "ppo"), workdir=Path("out/design_vs_plant"), log=print, convergence_grid=21) -> dict:
     """The design × plant × controller grid (module docstring); ``convergence_grid`` 0: no convergence figures."""
+    from agents.region_cases import ConvergenceFigures
     from agents.registry import make_controller
     from highalpha_env.analysis.regions import Slice, attraction_mask
     from highalpha_env.env import START, sample_initial_states
@@ -145,7 +103,7 @@ def study(alpha=40.0, grid=21, test_n=200, test_seed=2026, controllers=("lqr", "
     specs = designs(fits)
     plants = {p: make_core(p, alpha) for p in PLANTS}
     sl = Slice.make("beta,p", None, grid, plants["unsteady"].state_names)
-    conv = {p: _Convergence(p, alpha, convergence_grid) for p in PLANTS} if convergence_grid else {}
+    conv = {p: ConvergenceFigures(p, alpha, "beta,p", convergence_grid) for p in PLANTS} if convergence_grid else {}
     out = {"alpha": float(alpha), "grid": sl.grid, "convergence_grid": int(convergence_grid), "slice": list(sl.names),
            "synth": SYNTH,
            "test_set": {"n": int(test_n), "seed": int(test_seed), "distribution": "START", "start": START},
@@ -175,7 +133,8 @@ def study(alpha=40.0, grid=21, test_n=200, test_seed=2026, controllers=("lqr", "
             cell.update(attraction_fraction=float(att.mean()), success_rate=f["success_rate"],
                         departure_rate=f["departure_rate"], mean_recovery_s=f["mean_recovery_s"])
             if conv:
-                cell.update(conv[plant].figures(pol))
+                c = conv[plant].figures(pol)
+                cell.update({k: c[k] for k in ("attraction_fraction_convergence", "coverage_convergence")})
             out["cells"].append(cell)
             log(f"{label:>22} -> {plant:<9} {name:<10}: attraction {att.mean():.3f}, success "
                 f"{f['success_rate']:.3f}, departed {f['departure_rate']:.3f}, convergence attraction "

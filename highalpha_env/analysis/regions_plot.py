@@ -143,11 +143,8 @@ def plot_fig10(path, core, policies: dict, grid: int = 41, model: str | None = N
     for ax, sl in zip(axes.flat, (sp, wide, sp, sr)):
         label_axes(ax, sl)
         ax.legend(fontsize=7, loc="upper right")
-    fig.suptitle(f"Fig. 10: controllability and attraction regions, {model} model, α0 = {core.alpha_deg:g}°\n"
-                 + convention_text(criterion, lag_start, estimator_start, _horizons(core, policies, criterion)),
-                 fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 0.94))
-    fig.savefig(path, dpi=120)
+    _finish(fig, path, f"Fig. 10: controllability and attraction regions, {model} model, α0 = {core.alpha_deg:g}°",
+            core, policies, criterion, lag_start, estimator_start)
     return cache
 
 
@@ -172,9 +169,15 @@ def plot_fig11(path, core, policies: dict, grid: int = 41, model: str | None = N
             ax.set_title(f"({next(tags)}) {name}, ({_names(sl)})")
             label_axes(ax, sl)
             ax.legend(fontsize=7, loc="upper right")
-    fig.suptitle(f"Fig. 11: attraction regions, {model} model, α0 = {core.alpha_deg:g}°\n"
-                 + convention_text(criterion, lag_start, estimator_start, _horizons(core, policies, criterion)),
-                 fontsize=9)
+    _finish(fig, path, f"Fig. 11: attraction regions, {model} model, α0 = {core.alpha_deg:g}°",
+            core, policies, criterion, lag_start, estimator_start)
+    return cache
+
+
+def _finish(fig, path, title, core, policies, criterion, lag_start, estimator_start):
+    """The figure's title over the convention it was drawn in (criterion, lag and estimator start,
+    horizons), laid out and saved."""
+    fig.suptitle(title + "\n" + convention_text(criterion, lag_start, estimator_start,
+                                                _horizons(core, policies, criterion)), fontsize=9)
     fig.tight_layout(rect=(0, 0, 1, 0.94))
     fig.savefig(path, dpi=120)
-    return cache
