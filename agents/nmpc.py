@@ -79,13 +79,19 @@ import time
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from highalpha_env.analysis.recoverable_nonlinear import constraint_limits
+from highalpha_env.analysis.recoverable_nonlinear import constraint_limits, lqr_gain
+from highalpha_env.task import RECOVERY
 from highalpha_env.nonlinear_rhs import RhsData, casadi_ramp_integrator
 
 from .linear import KalmanEstimator, bryson_weights, env_core, finite_observations, kalman_gain, obs_index
 
 #: default decision period, s (10 Hz, as agents.mpc)
 DECISION_PERIOD_S = 0.1
+#: default deadline of ``terminal="box"``, s from the episode's start: the nonlinear ceiling's T
+#: (:class:`~highalpha_env.analysis.recoverable_nonlinear.NonlinearCeiling`, docs/results/nonlinear_ceiling.json)
+BOX_S = 10.0
+#: the box bound (units of the box) on the knots before the deadline: never active
+BOX_OFF = 1e3
 _RIGID = ("beta", "p", "r", "phi")
 
 
@@ -134,7 +140,9 @@ class NMPCPolicy:
     def __init__(self, core, *, constraints: str = "envelope", horizon_s: float = 3.0, fine_knots: int = 10,
                  coarse_s: float = 0.25, decision_period_s: float = DECISION_PERIOD_S,
                  soft_weight=(100.0, 1000.0), terminal: str = "lqr", max_iter: int = 40, Qn=None, Rn=None,
-                 solver: str = "rti", rti_iter: int = 1, qpsol: str = "osqp"):
+                 solver: str = "rti", rti_iter: int = 1, qpsol: str = "osqp", box_s: float = BOX_S,
+                 box_weight=(1.0, 10.0), box_margin: float = 0.05, first_max_iter: int = 300,
+                 resolve_slack: float = 1e-3, first: str = "guesses", polish: bool = True):
         import casadi as ca
 
         u = env_core(core)
@@ -159,6 +167,7 @@ class NMPCPolicy:
         steps = [Td] * fine_knots
         while sum(steps) < horizon_s - 1e-9:
             steps.append(min(coarse_s, horizon_s - sum(steps)))
+        self._coarse_s = float(coarse_s)
         self.steps = np.array(steps)
         self.knot_times = np.concatenate([[0.0], np.cumsum(self.steps)])
         self.K = K = len(self.steps)
@@ -177,7 +186,7 @@ class NMPCPolicy:
 
         self.constraints = constraints
         self.limits = lim = constraint_limits(dyn, constraints)
-        xlim = np.array([lim[s] for s in _RIGID])
+        xlim = self._xlim = np.array([lim[s] for s in _RIGID])
         self.soft_weight = tuple(float(w) for w in soft_weight)
 
         Q, R = bryson_weights(u)
@@ -203,6 +212,8 @@ class NMPCPolicy:
         opti = ca.Opti()
         X, D, S = opti.variable(n, K + 1), opti.variable(2, K + 1), opti.variable(4, K)
         self._x0, self._d0 = opti.parameter(n), opti.parameter(2)
+        # the reference the cost tracks (trim, 0, unless first="ceiling": its plan, shifted)
+        Xr, Dr = opti.parameter(n, K + 1), opti.parameter(2, K + 1)
         opti.subject_to(X[:, 0] == self._x0)
         opti.subject_to(D[:, 0] == self._d0)
         J = 0
@@ -218,23 +229,51 @@ class NMPCPolicy:
                     opti.subject_to(D[i, k + 1] == 0)
             for i in range(4):  # soft limit in units of the limit
                 opti.subject_to(opti.bounded(-1 - S[i, k], X[i, k + 1] / xlim[i], 1 + S[i, k]))
-            xk, dk = X[:, k + 1], D[:, k + 1]
+            xk, dk = X[:, k + 1] - Xr[:, k + 1], D[:, k + 1] - Dr[:, k + 1]
             J = J + h * (ca.bilin(Q, xk, xk) + ca.bilin(Rfull, dk, dk))
             J = J + h * (w1 * ca.sum1(S[:, k]) + 0.5 * w2 * ca.sumsqr(S[:, k]))
         opti.subject_to(ca.vec(S) >= 0)
-        if terminal == "lqr":
-            J = J + ca.bilin(self.P, X[:, K], X[:, K])
+        if terminal not in ("lqr", "box") and not terminal.startswith("hold"):
+            raise ValueError(f"terminal = {terminal!r}; allowed: 'lqr', 'box', 'hold<seconds>'")
+        self.terminal = terminal
+        self.box = terminal == "box"
+        self.box_s, self.box_margin = float(box_s), float(box_margin)
+        self.box_weight = tuple(float(w) for w in box_weight)
+        if self.box:
+            if not (self.box_s >= 0 and 0 <= self.box_margin < 1):
+                raise ValueError(f"need box_s >= 0 s ({box_s}) and 0 <= box_margin < 1 ({box_margin})")
+            # the recovery box, soft, on the knots at or after the row's deadline (a parameter:
+            # the bound in units of the box, 1 − margin where the box applies, BOX_OFF elsewhere)
+            rec = np.radians([RECOVERY["beta_deg"], RECOVERY["p_dps"], RECOVERY["r_dps"]])
+            self._rec = rec
+            Sr = opti.variable(3, K)
+            self._ubox = opti.parameter(K)
+            b1, b2 = self.box_weight
+            for k, h in enumerate(self.steps):
+                for i in range(3):
+                    opti.subject_to(X[i, k + 1] / rec[i] - Sr[i, k] <= self._ubox[k])
+                    opti.subject_to(-X[i, k + 1] / rec[i] - Sr[i, k] <= self._ubox[k])
+                J = J + h * (b1 * ca.sum1(Sr[:, k]) + 0.5 * b2 * ca.sumsqr(Sr[:, k]))
+            opti.subject_to(ca.vec(Sr) >= 0)
+        xK = X[:, K] - Xr[:, K]
+        if terminal in ("lqr", "box"):
+            J = J + ca.bilin(self.P, xK, xK)
         elif terminal.startswith("hold"):  # the last knot's stage cost held for that many s more
-            J = J + float(terminal[4:]) * ca.bilin(Q, X[:, K], X[:, K])
-        else:
-            raise ValueError(f"terminal = {terminal!r}; allowed: 'lqr', 'hold<seconds>'")
+            J = J + float(terminal[4:]) * ca.bilin(Q, xK, xK)
         opti.minimize(J)
         # the NLP handed to nlpsol directly: Opti's per-solve bookkeeping costs as much as IPOPT
         # here; opti.x stacks vec(X), vec(D), vec(S) in their creation order, opti.p (x0, d0)
-        self._solver = ca.nlpsol("nmpc", "ipopt", {"x": opti.x, "p": opti.p, "f": opti.f, "g": opti.g},
-                                 {"print_time": False, "expand": True,
-                                  "ipopt": {"print_level": 0, "max_iter": int(max_iter), "tol": 1e-6,
-                                            "acceptable_tol": 1e-4, "acceptable_iter": 3, "sb": "yes"}})
+        self._nlp_problem = {"x": opti.x, "p": opti.p, "f": opti.f, "g": opti.g}
+        self._ipopt_iter = {"warm": int(max_iter), "cold": int(first_max_iter)}
+        self._nlpsols = {}  # built on first use (expanding the graph takes seconds)
+        self.resolve_slack = float(resolve_slack)
+        if first not in ("guesses", "ceiling"):
+            raise ValueError(f"first = {first!r}; allowed: 'guesses' (IPOPT from the lqr-bryson flight and "
+                             "the held deflections), 'ceiling' (NonlinearCeiling.solve's plan, terminal='box')")
+        if first == "ceiling" and not self.box:
+            raise ValueError("first='ceiling' plans to the recovery box: it needs terminal='box'")
+        self.first, self.polish = first, bool(polish)
+        self._ceiling = None
         if solver not in ("rti", "ipopt"):
             raise ValueError(f"solver = {solver!r}; allowed: 'rti' (warm decisions by SQP real-time "
                              "iterations, cold ones by IPOPT), 'ipopt'")
@@ -246,7 +285,7 @@ class NMPCPolicy:
             # at the shifted last plan once and takes the full step of that QP (OSQP, warm-started
             # from the last step and multipliers): one Jacobian evaluation and one sparse QP
             z, pp = opti.x, opti.p
-            H = ca.Function("H", [z], [ca.hessian(opti.f, z)[0]])(np.zeros(z.shape[0]))
+            H = ca.Function("H", [z, pp], [ca.hessian(opti.f, z)[0]])(np.zeros(z.shape[0]), np.zeros(pp.shape[0]))
             H = ca.DM(ca.sparsify(H))
             lin = ca.Function("lin", [z, pp], [ca.gradient(opti.f, z), opti.g, ca.jacobian(opti.g, z)])
             self._rti_lin = lin.expand()
@@ -260,7 +299,7 @@ class NMPCPolicy:
         # Opti writes X_0 == x0 as a bound on g: the bounds depend on the parameters
         self._bounds = ca.Function("bounds", [opti.p], [opti.lbg, opti.ubg])
         self._nX, self._nD = n * (K + 1), 2 * (K + 1)
-        if opti.x.shape[0] != self._nX + self._nD + 4 * K:
+        if opti.x.shape[0] != self._nX + self._nD + (7 if self.box else 4) * K:
             raise AssertionError(f"unexpected NLP layout: {opti.x.shape[0]} variables")
         self._opti, self._X, self._D, self._S = opti, X, D, S
         self._F_of_block = [Fs[round(float(h), 12)] for h in self.steps]
@@ -284,7 +323,11 @@ class NMPCPolicy:
         self.estimator = None
         if self._full is None:
             self.estimator = KalmanEstimator(dyn.A, dyn.B, kalman_gain(dyn.A, np.eye(4, n), Qn, Rn), self.dt)
-        self.stats = {"solves": 0, "not_converged": 0, "failed": 0, "iterations_max": 0,
+        # the cold guess's feedback: the ceiling's full-state lqr-bryson gain (an input the env
+        # does not command has its row zeroed)
+        self._Kfb = lqr_gain(dyn) * used[:, None]
+        self.stats = {"ceiling": [], "solves": 0, "full_solves": 0, "rti": 0, "resolves": 0, "not_converged": 0, "failed": 0,
+                      "iterations_max": 0,
                       "max_projection": 0.0, "solve_s": []}
         self.reset()
 
@@ -302,7 +345,9 @@ class NMPCPolicy:
         self._plan0 = np.zeros((N, 2))
         self._plan1 = np.zeros((N, 2))
         self.last_slack = np.zeros(N)
+        self._clock = np.zeros(N)
         self._warm = [None] * N
+        self._ref = [None] * N
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """Actions for a batch (N, obs_dim) of observations (or one observation).
@@ -311,7 +356,7 @@ class NMPCPolicy:
         ----------
         observation : (N, obs_dim) or (obs_dim,) array
             The env's observation (rad, rad/s; applied deflections in rad).
-        state : (N, n + 12) array, optional
+        state : (N, n + 13) array, optional
             A state returned by a previous call (class notes).
         episode_start : (N,) bool array, optional
             Rows whose episode starts here: their estimate and plan restart.
@@ -322,7 +367,7 @@ class NMPCPolicy:
         -------
         actions : (N, act_dim) or (act_dim,) array in [−1, 1]
             Commanded deflection / command scale (20°).
-        state : (N, n + 12) array
+        state : (N, n + 13) array
         """
         obs, single = finite_observations(observation, self.obs_layout, "the NMPC")
         N = len(obs)
@@ -351,9 +396,12 @@ class NMPCPolicy:
         for r in np.flatnonzero(restart):
             self._phase[r] = 0
             self._warm[r] = None
+            self._ref[r] = None
+            self._clock[r] = 0.0
         for r in np.flatnonzero(self._phase == 0):
             self._plan0[r] = d[r]
             self._plan1[r] = self._decide(r, self._xhat[r], d[r])
+        self._clock += self.dt
         j = self._phase + 1
         cmd = self._plan0 + (j / self.hold)[:, None] * (self._plan1 - self._plan0)
         self._phase = j % self.hold
@@ -361,79 +409,200 @@ class NMPCPolicy:
         st = self._get_state()
         return (act[0] if single else act), st
 
-    def _decide(self, r, x0, d0):
-        """Solve row r's NLP from (x0, d0); the planned deflection one decision period ahead (rad)."""
-        w = self._warm[r]
-        if w is None:  # cold: the deflections held, the states they give (a dynamically consistent guess)
+    def _params(self, r, x0, d0):
+        """The NLP's parameters of row r: (x0, d0) and, with the box, its bound per knot."""
+        ref = self._ref[r]
+        if ref is None:
+            Xr, Dr = np.zeros((self.K + 1, self.n)), np.zeros((self.K + 1, 2))
+        else:  # the plan from the row's first decision, at t + t_k (trim after its end)
+            t = self._clock[r] + self.knot_times
+            tc, Xc, Dc = ref
+            Xr = np.stack([np.interp(t, tc, Xc[:, i], right=0.0) for i in range(self.n)], 1)
+            Dr = np.stack([np.interp(t, tc, Dc[:, i], right=0.0) for i in range(2)], 1)
+        p = [x0, d0, Xr.ravel(), Dr.ravel()]
+        if self.box:
+            left = self.box_s - self._clock[r]  # s from now to the row's deadline (shrinking)
+            on = self.knot_times[1:] >= left - 1e-9
+            p.append(np.where(on, 1.0 - self.box_margin, BOX_OFF))
+        return np.concatenate(p)
+
+    def _guesses(self, x0, d0):
+        """Cold initial guesses (states (K+1, n), deflections (K+1, 2)): the full-state
+        ``lqr-bryson`` law flown on the transcription (the ceiling's ``"lqr"`` guess; deflections
+        within limits and rates, a departing flight frozen where it leaves twice the limits), then
+        the deflections held (a dynamically consistent guess), each with a finite flight."""
+        out = []
+        for law in ("lqr", "hold"):
             Dw = np.repeat(d0[None], self.K + 1, 0)
             Xw = np.empty((self.K + 1, self.n))
             Xw[0] = x0
             for k, F in enumerate(self._F_of_block):
-                Xw[k + 1] = np.array(F(Xw[k], d0, d0)).ravel()
-            if not np.all(np.isfinite(Xw)):
-                Xw = x0[None] * np.linspace(1.0, 0.0, self.K + 1)[:, None]
-        else:
-            Xw, Dw = self._shift @ w[0], self._shift @ w[1]
+                if law == "lqr":
+                    h = self.steps[k]
+                    want = -self._Kfb @ Xw[k]
+                    step = np.clip(want - Dw[k], -self.rate_max * h, self.rate_max * h)
+                    Dw[k + 1] = np.clip(Dw[k] + step, -self.delta_max, self.delta_max)
+                Xw[k + 1] = np.array(F(Xw[k], Dw[k], Dw[k + 1])).ravel()
+                if not np.all(np.isfinite(Xw[k + 1])) or np.any(np.abs(Xw[k + 1, :4]) > 2 * self._xlim):
+                    Xw[k + 1:], Dw[k + 1:] = Xw[k], Dw[k + 1]
+                    break
+            Xw[:, :4] = np.clip(Xw[:, :4], -self._xlim, self._xlim)
+            out.append((Xw, Dw))
+        return out
+
+    def _z0(self, Xw, Dw, x0, d0):
+        Xw, Dw = Xw.copy(), Dw.copy()
         Xw[0], Dw[0] = x0, d0
-        z0 = np.concatenate([Xw.ravel(), Dw.ravel(), np.zeros(4 * self.K)])  # vec(): column-major of (n, K+1)
-        t0 = time.perf_counter()
-        p = np.concatenate([x0, d0])
-        lbg, ubg = self._bounds(p)
-        if w is not None and self._rti is not None:
-            solver = self._rti
-            zk, lam = z0, w[2]
-            for _ in range(self._rti_iter):
-                grad, g, Jg = self._rti_lin(zk, p)
-                g = np.array(g).ravel()
-                qp = self._rti(h=self._rti_H, g=grad, a=Jg, lba=np.array(lbg).ravel() - g,
-                               uba=np.array(ubg).ravel() - g, lam_a0=lam)
-                zk = zk + np.array(qp["x"]).ravel()
-                lam = np.array(qp["lam_a"]).ravel()
-            res = {"x": zk, "lam_g": lam}
-            st = {"success": self._rti.stats()["success"], "iter_count": self._rti_iter}
-        else:
-            solver = self._solver
-            res = solver(x0=z0, p=p, lbg=lbg, ubg=ubg)
-            st = solver.stats()
-        self.stats["solve_s"].append(time.perf_counter() - t0)
-        self.stats["solves"] += 1
-        if not st["success"] and solver is self._solver:
+        ns = (7 if self.box else 4) * self.K
+        return np.concatenate([Xw.ravel(), Dw.ravel(), np.zeros(ns)])  # vec(): column-major of (n, K+1)
+
+    def _nlp(self, which):
+        """IPOPT on the NLP, ``"warm"`` (``max_iter``) or ``"cold"`` (``first_max_iter``, adaptive
+        barrier parameter as the ceiling's), built on first use."""
+        if which not in self._nlpsols:
+            import casadi as ca
+            self._nlpsols[which] = ca.nlpsol(
+                f"nmpc_{which}", "ipopt", self._nlp_problem,
+                {"print_time": False, "expand": True,
+                 "ipopt": {"print_level": 0, "max_iter": self._ipopt_iter[which], "tol": 1e-6,
+                           "acceptable_tol": 1e-4, "acceptable_iter": 3, "sb": "yes",
+                           **({"mu_strategy": "adaptive"} if which == "cold" else {})}})
+        return self._nlpsols[which]
+
+    def _ipopt(self, solver, z0, p, lbg, ubg):
+        res = solver(x0=z0, p=p, lbg=lbg, ubg=ubg)
+        st = solver.stats()
+        self.stats["full_solves"] += 1
+        if not st["success"]:
             self.stats["not_converged"] += 1
         self.stats["iterations_max"] = max(self.stats["iterations_max"], int(st.get("iter_count", 0)))
-        z = np.array(res["x"]).ravel()
-        Xs = z[:self._nX].reshape(self.K + 1, self.n)
-        Ds = z[self._nX:self._nX + self._nD].reshape(self.K + 1, 2)
-        Sl = z[self._nX + self._nD:]
-        d1 = Ds[1]
-        if not np.all(np.isfinite(Xs)) or not np.all(np.isfinite(d1)):
+        return np.array(res["x"]).ravel(), np.array(res["lam_g"]).ravel(), float(res["f"])
+
+    def _rti_step(self, z0, lam, p, lbg, ubg):
+        """The real-time iteration(s) from z0: (z, multipliers) or None if the QP failed."""
+        zk = z0
+        for _ in range(self._rti_iter):
+            grad, g, Jg = self._rti_lin(zk, p)
+            g = np.array(g).ravel()
+            if not (np.all(np.isfinite(g)) and np.all(np.isfinite(np.array(Jg.nonzeros())))):
+                return None
+            try:
+                qp = self._rti(h=self._rti_H, g=grad, a=Jg, lba=lbg - g, uba=ubg - g, lam_a0=lam)
+            except RuntimeError:  # OSQP refuses a non-quasidefinite KKT matrix: a full solve instead
+                return None
+            if not self._rti.stats()["success"]:
+                return None
+            zk = zk + np.array(qp["x"]).ravel()
+            lam = np.array(qp["lam_a"]).ravel()
+        self.stats["rti"] += 1
+        return zk, lam
+
+    def _decide(self, r, x0, d0):
+        """Solve row r's NLP from (x0, d0); the planned deflection one decision period ahead (rad)."""
+        w = self._warm[r]
+        t0 = time.perf_counter()
+        p = self._params(r, x0, d0)
+        lbg, ubg = (np.array(b).ravel() for b in self._bounds(p))
+        z = None
+        if w is None and self.first == "ceiling" and self._clock[r] == 0:
+            z, lam = self._from_ceiling(r, x0, d0)
+            p = self._params(r, x0, d0)  # now with the plan as the reference
+            w = "done" if z is not None else None
+        if w is None:  # cold: IPOPT from each guess, the best objective kept
+            best = None
+            for Xw, Dw in self._guesses(x0, d0):
+                zc, lam, f = self._ipopt(self._nlp("cold"), self._z0(Xw, Dw, x0, d0), p, lbg, ubg)
+                if np.all(np.isfinite(zc)) and (best is None or f < best[2]):
+                    best = (zc, lam, f)
+            if best is not None:
+                z, lam = best[0], best[1]
+        elif w != "done":
+            z0 = self._z0(self._shift @ w[0], self._shift @ w[1], x0, d0)
+            if self._rti is not None:
+                out = self._rti_step(z0, w[2], p, lbg, ubg)
+                if out is not None:
+                    z, lam = out
+                    if self._slack_of(z) > max(self.resolve_slack, w[3] + self.resolve_slack):
+                        z = None  # the plan drifted to a violation the last one did not have
+                if z is None:  # re-solve fully from the shifted plan
+                    self.stats["resolves"] += 1
+                    z, lam, _ = self._ipopt(self._nlp("cold"), z0, p, lbg, ubg)
+            else:
+                z, lam, _ = self._ipopt(self._nlp("warm"), z0, p, lbg, ubg)
+        self.stats["solve_s"].append(time.perf_counter() - t0)
+        self.stats["solves"] += 1
+        if z is not None:
+            Xs = z[:self._nX].reshape(self.K + 1, self.n)
+            Ds = z[self._nX:self._nX + self._nD].reshape(self.K + 1, 2)
+        if z is None or not np.all(np.isfinite(Xs)) or not np.all(np.isfinite(Ds[1])):
             # no usable iterate: hold the current deflection (admissible), forget the plan
             self.stats["failed"] += 1
             self._warm[r] = None
             return d0.copy()
+        d1 = Ds[1]
         lo = np.maximum(-self.delta_max, d0 - self.rate_max * self.steps[0])
         hi = np.minimum(self.delta_max, d0 + self.rate_max * self.steps[0])
         d1c = np.minimum(np.maximum(d1, lo), hi)
         self.stats["max_projection"] = max(self.stats["max_projection"], float(np.abs(d1c - d1).max()))
-        self._warm[r] = (Xs, Ds, np.array(res["lam_g"]).ravel())
-        self.last_slack[r] = float(Sl.max())
+        slack = self._slack_of(z)
+        self._warm[r] = (Xs, Ds, lam, slack)
+        self.last_slack[r] = slack
         return d1c
+
+    def _from_ceiling(self, r, x0, d0):
+        """The first decision of ``first="ceiling"``: the nonlinear ceiling's feasibility problem from
+        (x0, d0) (:meth:`NonlinearCeiling.solve`: T = ``box_s``, knots ``coarse_s`` apart, hard
+        envelope and box constraints, its three guesses), its plan put on this NLP's knots
+        (deflections linear between the ceiling's knots, the states at the knots between them
+        integrated by this transcription) and, with ``polish``, solved by IPOPT from there. The
+        plan and its multipliers (z, λ), or (None, None) when the ceiling finds no plan."""
+        if self._ceiling is None:
+            from highalpha_env.analysis.recoverable_nonlinear import NonlinearCeiling
+            self._ceiling = NonlinearCeiling(self.dyn.alpha_deg, self.constraints, T=self.box_s,
+                                             knot_s=self._coarse_s, aero=self.dyn.aero)
+        c = self._ceiling
+        a = c.solve(x0, d0)
+        self.stats["ceiling"].append(a.status)
+        if a.states is None:
+            return None, None
+        tc = np.arange(c.K + 1) * c.h
+        self._ref[r] = (tc, a.states, a.deflections)
+        Dw = np.stack([np.interp(self.knot_times, tc, a.deflections[:, i]) for i in range(2)], 1)
+        Xw = np.empty((self.K + 1, self.n))
+        Xw[0] = x0
+        for k, F in enumerate(self._F_of_block):
+            j = np.flatnonzero(np.abs(tc - self.knot_times[k + 1]) < 1e-9)
+            Xw[k + 1] = a.states[j[0]] if len(j) else np.array(F(Xw[k], Dw[k], Dw[k + 1])).ravel()
+        z0 = self._z0(Xw, Dw, x0, d0)
+        p = self._params(r, x0, d0)
+        lbg, ubg = (np.array(b).ravel() for b in self._bounds(p))
+        if not self.polish:
+            return z0, np.zeros(len(lbg))
+        z, lam, _ = self._ipopt(self._nlp("cold"), z0, p, lbg, ubg)
+        return (z, lam) if np.all(np.isfinite(z)) else (z0, np.zeros(len(lbg)))
+
+    def _slack_of(self, z):
+        """The largest slack of a plan z: the state limits' (units of the limits) and, with the box,
+        the box's (units of the box)."""
+        return float(np.max(z[self._nX + self._nD:], initial=0.0))
 
     # ------------------------------------------------------------------ state
     def _get_state(self):
         last = self._last if self._last is not None else np.full((self._rows, self._ny), np.nan)
         return np.hstack([self._xhat, self._plan0, self._plan1, self._phase[:, None], last,
-                          self.last_slack[:, None]])
+                          self.last_slack[:, None], self._clock[:, None]])
 
     def _set_state(self, s, N):
         n = self.n
-        width = n + 5 + self._ny + 1
+        width = n + 5 + self._ny + 2
         if s.shape != (N, width):
             raise ValueError(f"state must have shape ({N}, {width}) (x̂, ramp start, ramp end, step, last "
-                             f"measurement, slack), got {s.shape}")
+                             f"measurement, slack, clock), got {s.shape}")
         self._xhat = s[:, :n].copy()
         self._plan0, self._plan1 = s[:, n:n + 2].copy(), s[:, n + 2:n + 4].copy()
         self._phase = np.rint(s[:, n + 4]).astype(int) % self.hold
         last = s[:, n + 5:n + 5 + self._ny]
         if np.all(np.isfinite(last)):
             self._last = last.copy()
-        self.last_slack = s[:, -1].copy()
+        self.last_slack = s[:, -2].copy()
+        self._clock = s[:, -1].copy()

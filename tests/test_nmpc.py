@@ -35,7 +35,7 @@ def test_first_decision_respects_amplitude_and_rate_limits(core):
     assert step.max() >= math.radians(50.0) * 0.1 - 1e-4 or np.abs(plan1).max() >= math.radians(20.0) - 1e-4, \
         f"no limit binds from this start (plan {np.degrees(plan1)} deg): the test does not test the limits"
     assert np.all(np.abs(act) <= 1.0)
-    assert state[0, -1] >= 0.0  # the soft constraints' largest slack is reported
+    assert state[0, -2] >= 0.0  # the soft constraints' largest slack is reported
 
 
 def test_recovers_a_mild_start_the_open_loop_departs_from(core):

@@ -107,6 +107,10 @@ def _lqr_gain(dyn) -> np.ndarray:
     return np.linalg.solve(R, dyn.B.T @ P)
 
 
+#: the public name of the ceiling's feedback gain (the nonlinear MPC's cold guess flies it too)
+lqr_gain = _lqr_gain
+
+
 class NonlinearCeiling:
     """Feasibility of recovery from given starts on the nonlinear plant (module docstring).
 
