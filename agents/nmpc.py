@@ -57,6 +57,29 @@ back into its limits box and the largest correction is kept in ``stats["max_proj
 only for a non-converged iterate). The NLP is built with CasADi's ``Opti`` and handed to
 ``nlpsol`` directly (Opti's own per-solve bookkeeping is avoided).
 
+The recovery box and the ceiling's plan
+---------------------------------------
+With ``terminal="box"`` the recovery box (|β| ≤ 1°, |p|, |r| ≤ 2°/s, less ``box_margin``) is a
+soft constraint on the knots at or after the row's deadline ``box_s`` (default 10 s, the
+ceiling's T) counted from the episode's start: a shrinking horizon to the deadline, a receding
+one after it. Its slack (units of the box) costs ``box_weight`` (ℓ₁, ℓ₂) per second.
+
+Tracking to trim from cold guesses does not find the recoveries the ceiling finds: from START
+draws the NLP's local minima keep a slack (a departing plan), also from the ceiling's own plan as
+the initial guess, because the trim-tracking cost pulls the plan off the narrow feasible
+manoeuvre. With ``first="ceiling"`` the row's first decision is therefore the ceiling's problem
+itself (:meth:`~highalpha_env.analysis.recoverable_nonlinear.NonlinearCeiling.solve`: hard
+envelope and box constraints, T = ``box_s``, knots ``coarse_s`` apart; ``ceiling`` may hand in a
+shared instance), and its plan, held as the row's **reference**, is what the cost tracks from
+then on: Σ h_k ((X_k − X_ref)ᵀ Q (X_k − X_ref) + (D_k − D_ref)ᵀ R (D_k − D_ref)), X_ref, D_ref the
+plan at t + t_k (trim after its end; plan deflections linear between its knots as flown). On the
+plan the cost's minimum is the plan itself (slack 0), so the real-time iterations correct
+deviations from the manoeuvre instead of re-deciding it, and a short horizon suffices. When the
+RTI's QP fails, or its plan's largest slack grows by more than ``resolve_slack`` over the last
+plan's, the decision is a full IPOPT solve from the shifted plan (``stats["resolves"]``). If the
+ceiling finds no plan the reference is trim. ``polish`` solves this NLP by IPOPT from the
+ceiling's plan before the first move (default off: the plan is taken as it is).
+
 State estimate
 --------------
 With ``observe="full"`` on the env the policy uses the true state from the observation (say
@@ -126,13 +149,38 @@ class NMPCPolicy:
         CasADi QP solver of the real-time iterations (default ``"osqp"``).
     Qn, Rn : arrays, optional
         Kalman estimator intensities (default I, I, as ``lqr-bryson``).
+    terminal : {"lqr", "box", "hold<seconds>"}
+        Terminal cost X_Kᵀ P X_K (``"lqr"``, default), the same plus the soft recovery box from
+        the deadline on (``"box"``, module docstring), or the last stage cost held that long.
+    box_s : float
+        Deadline of the recovery box, s from the episode's start (default :data:`BOX_S`).
+    box_weight : (float, float)
+        (ℓ₁, ℓ₂) penalty per unit of box slack (units of the box) and second (default (1, 10)).
+    box_margin : float
+        Fraction of the box kept in hand (default 0.05, the ceiling's).
+    first_max_iter : int
+        IPOPT iterations of a cold solve or a re-solve (default 300; adaptive barrier parameter).
+    resolve_slack : float
+        Slack growth (units of the limits or of the box) that turns an RTI decision into a full
+        solve (default 1e-3).
+    first : {"guesses", "ceiling"}
+        A row's first decision: IPOPT from the ``lqr-bryson`` flight and from the held deflections,
+        the better kept (default), or the nonlinear ceiling's plan, tracked thereafter (needs
+        ``terminal="box"``; module docstring).
+    polish : bool
+        With ``first="ceiling"``: solve this NLP from the ceiling's plan before the first move.
+    ceiling : NonlinearCeiling, optional
+        The ceiling ``first="ceiling"`` asks (its T and knot spacing must be ``box_s`` and
+        ``coarse_s``); default one built on first use. Anything with ``solve(x0, d0)`` returning
+        an :class:`~highalpha_env.analysis.recoverable_nonlinear.Answer` and attributes T, h, K.
 
     Notes
     -----
     Call :meth:`predict` once per env step; each row decides on its first call and every
-    ``hold`` calls after that. The returned state is (N, n + 2·2 + 1 + 6 + 1): the estimate x̂,
+    ``hold`` calls after that. The returned state is (N, n + 2·2 + 1 + 6 + 2): the estimate x̂,
     the current ramp's start and end deflections (rad), the step within the period, the last
-    measurement (applied δ, then β, p, r, φ) and the largest slack of the row's last plan.
+    measurement (applied δ, then β, p, r, φ), the largest slack of the row's last plan and the
+    row's clock (s since its episode started: the box deadline's reference).
     Plans for warm starts are kept per row internally (they change speed, and IPOPT's answer
     only within its tolerance); a new batch size restarts them.
     """
@@ -142,7 +190,7 @@ class NMPCPolicy:
                  soft_weight=(100.0, 1000.0), terminal: str = "lqr", max_iter: int = 40, Qn=None, Rn=None,
                  solver: str = "rti", rti_iter: int = 1, qpsol: str = "osqp", box_s: float = BOX_S,
                  box_weight=(1.0, 10.0), box_margin: float = 0.05, first_max_iter: int = 300,
-                 resolve_slack: float = 1e-3, first: str = "guesses", polish: bool = True):
+                 resolve_slack: float = 1e-3, first: str = "guesses", polish: bool = False, ceiling=None):
         import casadi as ca
 
         u = env_core(core)
@@ -273,7 +321,7 @@ class NMPCPolicy:
         if first == "ceiling" and not self.box:
             raise ValueError("first='ceiling' plans to the recovery box: it needs terminal='box'")
         self.first, self.polish = first, bool(polish)
-        self._ceiling = None
+        self._ceiling = ceiling
         if solver not in ("rti", "ipopt"):
             raise ValueError(f"solver = {solver!r}; allowed: 'rti' (warm decisions by SQP real-time "
                              "iterations, cold ones by IPOPT), 'ipopt'")
@@ -561,6 +609,9 @@ class NMPCPolicy:
             self._ceiling = NonlinearCeiling(self.dyn.alpha_deg, self.constraints, T=self.box_s,
                                              knot_s=self._coarse_s, aero=self.dyn.aero)
         c = self._ceiling
+        if not (abs(c.T - self.box_s) < 1e-9 and abs(c.h - self._coarse_s) < 1e-9):
+            raise ValueError(f"the ceiling given plans T = {c.T} s on knots {c.h} s apart; this NMPC's deadline "
+                             f"box_s = {self.box_s} s and coarse_s = {self._coarse_s} s must match them")
         a = c.solve(x0, d0)
         self.stats["ceiling"].append(a.status)
         if a.states is None:
@@ -606,3 +657,14 @@ class NMPCPolicy:
             self._last = last.copy()
         self.last_slack = s[:, -2].copy()
         self._clock = s[:, -1].copy()
+
+
+#: The options of the registry's ``nmpc-ceiling``: the nonlinear ceiling's plan as the first
+#: decision, then real-time iterations tracking it (module docstring, "From the ceiling's plan").
+CEILING_OPTIONS = {"terminal": "box", "first": "ceiling", "horizon_s": 3.0, "coarse_s": 0.2}
+
+
+def ceiling_nmpc(core, **options) -> NMPCPolicy:
+    """:class:`NMPCPolicy` with :data:`CEILING_OPTIONS` (``options`` override them): the registry's
+    ``nmpc-ceiling``."""
+    return NMPCPolicy(core, **{**CEILING_OPTIONS, **options})

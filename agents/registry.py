@@ -11,6 +11,7 @@ Names (``docs/design.md``, "Controllers"):
 ``sac``, ``ppo`` the shipped policy for the core's model and α0 (``agents/pretrained/``)
 ``mpc``          :class:`agents.mpc.MPCPolicy`, registered only when that module exists
 ``nmpc``         :class:`agents.nmpc.NMPCPolicy` (nonlinear model only; CasADi + IPOPT)
+``nmpc-ceiling`` the same from the nonlinear ceiling's plan (:func:`agents.nmpc.ceiling_nmpc`; minutes per row's first decision)
 ``PATH.safetensors`` a policy file (its JSON beside it, :func:`agents.rl.load_policy`)
 ``PATH.zip``     an SB3 SAC/PPO zip, only with ``trust_pickle`` (loading it runs its pickles)
 =============== ===========================================================================
@@ -43,12 +44,13 @@ SHIPPED = ("sac", "ppo")
 #: (|φ| ≤ 55°, |r| ≤ 55°/s).
 OPTIONAL = {"mpc": ("agents.mpc", "MPCPolicy", {}),
             "mpc-envelope": ("agents.mpc", "MPCPolicy", {"soft_limits": "SOFT_LIMITS"}),
-            "nmpc": ("agents.nmpc", "NMPCPolicy", {})}
+            "nmpc": ("agents.nmpc", "NMPCPolicy", {}),
+            "nmpc-ceiling": ("agents.nmpc", "ceiling_nmpc", {})}
 
 #: Controllers that solve an optimisation per row and decision (``mpc``: one QP each), ~10³ times
 #: slower per flown point than the others: ``eval.py`` flies them on a coarser lattice
 #: (``--slow-grid``) and records that lattice per controller.
-SLOW = frozenset({"mpc", "mpc-envelope", "nmpc"})
+SLOW = frozenset({"mpc", "mpc-envelope", "nmpc", "nmpc-ceiling"})
 
 
 def is_slow(name: str) -> bool:

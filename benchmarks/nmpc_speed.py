@@ -1,22 +1,35 @@
 """NMPC on the nonlinear plant: one decision's time, and START success against lqr-bryson and the ceiling.
 
-    python benchmarks/nmpc_speed.py [--alpha 40] [--draws 20] [--json out/nmpc.json]
+    python benchmarks/nmpc_speed.py [--alpha 40] [--draws 15] [--batch A:B] [--variant ceiling]
+                                    [--observe full,measured] [--horizon 3] [--json out/nmpc.json]
+    python benchmarks/nmpc_speed.py --merge out/a.json out/b.json --json docs/results/nmpc.json
 
-Flies ``nmpc`` (agents.nmpc.NMPCPolicy, Kalman estimator: the observation is the env's default
-``observe="measured"``) and ``lqr-bryson`` from the first ``--draws`` starts of the protocol's
-test set (agents.protocol.test_starts: START distribution, seed 2026) on the nonlinear plant for
-the full episode, and prints JSON: each controller's success and departure counts, the NMPC's
-decision times (median, 90th percentile, worst, s: wall time of one decision on this
-machine, load not controlled) and IPOPT's non-converged count, and the nonlinear ceiling of the
-same starts read from docs/results/nonlinear_ceiling.json (its per-start answers, the first
-``--draws`` of the test set it solved): ``targets`` puts each figure beside its target (median
-decision ≤ 20 ms; START success ≥ 0.9 × the ceiling's share on those starts).
+Flies ``lqr-bryson`` and the NMPC from starts ``A..B-1`` of the protocol's test set
+(agents.protocol.test_starts: START distribution, seed 2026; default the first ``--draws``) on the
+nonlinear plant for the full episode, once per information pattern of ``--observe``: ``full``
+(the env's ``observe="full"``: the true state, lag states included, the ceiling's information)
+and ``measured`` (the default observation; the NMPC runs lqr-bryson's Kalman estimator).
+``--variant ceiling`` (default) is the registry's ``nmpc-ceiling`` (agents.nmpc.ceiling_nmpc: the
+first decision is the nonlinear ceiling's plan, NonlinearCeiling.solve, then real-time iterations
+tracking it; ``--horizon`` its horizon, s); ``plain`` is ``nmpc`` (tracking to trim). The
+information patterns share one ceiling: a start's first-decision plan is solved once (the
+measured pattern's first estimate equals the true state, lag states 0 as START draws them).
+
+Prints JSON: per pattern success and departure counts, the departure times, and the decision
+times (s: wall time of one decision on this machine, load not controlled), median, 90th
+percentile and worst of all decisions, and apart from them the first decisions (the ceiling's
+solve, minutes) and the later ones; the nonlinear ceiling of the same starts read from
+docs/results/nonlinear_ceiling.json; ``targets`` puts each figure beside its target (median
+decision ≤ 20 ms; START success ≥ 0.9 × the ceiling's share on those starts). ``--merge`` joins
+the JSONs of consecutive batches (counts summed, masks and times concatenated; each batch's
+command kept), so that each run stays short.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -26,58 +39,197 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agents.nmpc import NMPCPolicy  # noqa: E402
+from agents.nmpc import NMPCPolicy, ceiling_nmpc  # noqa: E402
 from agents.protocol import TEST_SEED, test_starts  # noqa: E402
 from agents.registry import make_controller  # noqa: E402
 from highalpha_env.rollout import fly, make_core  # noqa: E402
+
+PATTERNS = ("full", "measured")
+TARGET_MEDIAN_S, TARGET_RATIO = 0.020, 0.9
+
+
+class SharedCeiling:
+    """A NonlinearCeiling whose answers are kept per (x0, d0): the information patterns fly the same
+    starts, and the ceiling's first-decision plan need be solved once per start."""
+
+    def __init__(self, alpha, T, h):
+        from highalpha_env.analysis.recoverable_nonlinear import NonlinearCeiling
+        self.c = NonlinearCeiling(alpha, "envelope", T=T, knot_s=h)
+        self.T, self.h, self.K = self.c.T, self.c.h, self.c.K
+        self.memo, self.seconds, self.first_by, self.observe = {}, {}, {}, None
+
+    def solve(self, x0, d0):
+        key = np.asarray(np.r_[x0, d0], float).tobytes()
+        if key not in self.memo:
+            t0 = time.perf_counter()
+            self.memo[key] = self.c.solve(x0, d0)
+            self.seconds[key] = time.perf_counter() - t0
+            self.first_by[key] = self.observe
+        return self.memo[key]
+
+
+def _times(ts):
+    ts = np.asarray(ts, float)
+    if not len(ts):
+        return {"n": 0}
+    return {"n": int(len(ts)), "median_s": float(np.median(ts)), "p90_s": float(np.percentile(ts, 90)),
+            "worst_s": float(ts.max())}
+
+
+def _finite(v):
+    return [None if not math.isfinite(t) else round(float(t), 2) for t in v]
+
+
+def fly_pattern(core, x0, a, ceiling):
+    """One information pattern's flights: its JSON record and the per-decision times."""
+    kw = {"horizon_s": a.horizon} if a.horizon is not None else {}
+    pol = ceiling_nmpc(core, ceiling=ceiling, **kw) if a.variant == "ceiling" else NMPCPolicy(core, **kw)
+    t0 = time.perf_counter()
+    if ceiling is not None:
+        ceiling.observe = core.observe
+    fl = fly(pol, core, x0)
+    ts = np.array(pol.stats["solve_s"])
+    first = np.zeros(len(ts), bool)
+    first[:len(x0)] = True  # every row decides at t = 0 first, row by row
+    ft = ts[first].copy()
+    if ceiling is not None:  # a plan another pattern solved: count the ceiling's own time, as if solved here
+        for i, x in enumerate(x0):
+            ft[i] += ceiling.seconds.get(np.asarray(np.r_[x, 0.0, 0.0], float).tobytes(), 0.0) \
+                if ceiling.first_by.get(np.asarray(np.r_[x, 0.0, 0.0], float).tobytes()) != core.observe else 0.0
+    ts = np.r_[ft, ts[~first]]
+    first = np.zeros(len(ts), bool)
+    first[:len(x0)] = True
+    rec = {"success": int(fl.success.sum()), "departed": int(fl.departed.sum()),
+           "success_mask": fl.success.tolist(), "departure_time_s": _finite(fl.departure_time_s),
+           "recovery_time_s": _finite(fl.recovery_time_s),
+           "decision_s": _times(ts), "first_decision_s": _times(ts[first]), "later_decision_s": _times(ts[~first]),
+           "later_decision_times_s": [round(float(t), 5) for t in ts[~first]],
+           "first_decision_times_s": [round(float(t), 3) for t in ts[first]],
+           "first_plan": list(pol.stats["ceiling"]),
+           "rti": pol.stats["rti"], "full_solves": pol.stats["full_solves"], "resolves": pol.stats["resolves"],
+           "ipopt_not_converged": pol.stats["not_converged"], "failed": pol.stats["failed"],
+           "horizon_s": pol.horizon_s, "knots": pol.K, "flight_wall_s": round(time.perf_counter() - t0, 1)}
+    return rec
+
+
+def targets(out):
+    """``targets`` of a (merged) record: median decision and START success vs the ceiling."""
+    cs = out.get("ceiling_mask")
+    t = {}
+    for ob in out["observe"]:
+        r = out["nmpc"][ob]
+        later = np.array(r["later_decision_times_s"])
+        allt = np.r_[later, r["first_decision_times_s"]]
+        t[ob] = {"decision_median_s": {"value": float(np.median(allt)), "later_only": float(np.median(later)),
+                                       "target": TARGET_MEDIAN_S,
+                                       "ratio": float(np.median(allt)) / TARGET_MEDIAN_S}}
+        if cs is not None:
+            rec = np.array(cs, bool)
+            ok = np.array(r["success_mask"], bool)[:len(rec)]
+            share = float(rec.mean())
+            t[ob]["start_success_vs_ceiling"] = {"draws": int(len(rec)), "ceiling_recoverable": int(rec.sum()),
+                                                 "nmpc_success": int(ok.sum()),
+                                                 "ratio": float(ok.mean()) / share if share > 0 else None,
+                                                 "target": TARGET_RATIO}
+            t[ob]["success_of_recoverable"] = float(ok[rec].mean()) if rec.any() else None
+    if cs is not None:
+        rec = np.array(cs, bool)
+        base = np.array(out["lqr-bryson"]["success_mask"], bool)[:len(rec)]
+        t["lqr_bryson_success_of_recoverable"] = float(base[rec].mean()) if rec.any() else None
+    return t
+
+
+def merge(paths):
+    """Join batch JSONs (consecutive batches of the same settings) into one record."""
+    parts = [json.loads(Path(p).read_text()) for p in paths]
+    parts.sort(key=lambda j: j["batch"][0])
+    out = {k: parts[0][k] for k in ("alpha_deg", "model", "test_seed", "variant", "observe", "horizon_s",
+                                    "ceiling_start")}
+    for prev, nxt in zip(parts, parts[1:]):
+        if prev["batch"][1] != nxt["batch"][0]:
+            raise ValueError(f"batches {prev['batch']} and {nxt['batch']} are not consecutive")
+        for k in ("alpha_deg", "variant", "observe", "horizon_s"):
+            if prev[k] != nxt[k]:
+                raise ValueError(f"batches differ in {k}: {prev[k]!r} vs {nxt[k]!r}")
+    out["batch"] = [parts[0]["batch"][0], parts[-1]["batch"][1]]
+    out["draws"] = out["batch"][1] - out["batch"][0]
+    out["batch_commands"] = [j["command"] for j in parts]
+    b = {"success": 0, "departed": 0, "success_mask": []}
+    for j in parts:
+        for k in ("success", "departed"):
+            b[k] += j["lqr-bryson"][k]
+        b["success_mask"] += j["lqr-bryson"]["success_mask"]
+    out["lqr-bryson"] = b
+    out["nmpc"] = {}
+    for ob in out["observe"]:
+        rs = [j["nmpc"][ob] for j in parts]
+        r = {k: sum(x[k] for x in rs) for k in ("success", "departed", "rti", "full_solves", "resolves",
+                                                "ipopt_not_converged", "failed")}
+        for k in ("success_mask", "departure_time_s", "recovery_time_s", "later_decision_times_s",
+                  "first_decision_times_s", "first_plan"):
+            r[k] = sum((x[k] for x in rs), [])
+        later, first = np.array(r["later_decision_times_s"]), np.array(r["first_decision_times_s"])
+        r["decision_s"] = _times(np.r_[first, later])
+        r["first_decision_s"], r["later_decision_s"] = _times(first), _times(later)
+        r["horizon_s"], r["knots"] = rs[0]["horizon_s"], rs[0]["knots"]
+        r["flight_wall_s"] = round(sum(x["flight_wall_s"] for x in rs), 1)
+        out["nmpc"][ob] = r
+    if all(j.get("ceiling_mask") is not None for j in parts):
+        out["ceiling_mask"] = sum((j["ceiling_mask"] for j in parts), [])
+    out["targets"] = targets(out)
+    return out
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--alpha", type=float, default=40.0)
-    ap.add_argument("--draws", type=int, default=20, help="first draws of the protocol's test set")
-    ap.add_argument("--solver", choices=("rti", "ipopt"), default="rti", help="NMPCPolicy's solver")
+    ap.add_argument("--draws", type=int, default=15, help="first draws of the protocol's test set")
+    ap.add_argument("--batch", default=None, help="A:B, starts A..B-1 of the test set instead of --draws")
+    ap.add_argument("--variant", choices=("ceiling", "plain"), default="ceiling",
+                    help="nmpc-ceiling (the ceiling's plan first, default) or nmpc (tracking to trim)")
+    ap.add_argument("--observe", default="full,measured", help="information patterns, comma-separated: full, measured")
+    ap.add_argument("--horizon", type=float, default=None, help="NMPC horizon, s (default the variant's)")
+    ap.add_argument("--merge", nargs="+", default=None, help="batch JSONs to join (nothing is flown)")
     ap.add_argument("--json", default=None, help="also write the JSON here")
     a = ap.parse_args(argv)
-    core = make_core("nonlinear", a.alpha)
-    x0 = test_starts(core)[:a.draws]
-    out = {"command": "python benchmarks/nmpc_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-           "alpha_deg": a.alpha, "model": "nonlinear", "draws": int(len(x0)), "test_seed": TEST_SEED,
-           "estimator": "Kalman (lqr-bryson's), observe='measured'", "solver": a.solver}
-    base = fly(make_controller("lqr-bryson", core), core, x0)
-    out["lqr-bryson"] = {"success": int(base.success.sum()), "departed": int(base.departed.sum()),
-                         "success_mask": base.success.tolist()}
-    pol = NMPCPolicy(core, solver=a.solver)
-    t0 = time.perf_counter()
-    fl = fly(pol, core, x0)
-    ts = np.array(pol.stats["solve_s"])
-    out["nmpc"] = {"success": int(fl.success.sum()), "departed": int(fl.departed.sum()),
-                   "success_mask": fl.success.tolist(),
-                   "mean_recovery_s": fl.summary()["mean_recovery_s"],
-                   "decisions": int(len(ts)), "decision_median_s": float(np.median(ts)),
-                   "decision_p90_s": float(np.percentile(ts, 90)), "decision_worst_s": float(ts.max()),
-                   "ipopt_not_converged": pol.stats["not_converged"], "ipopt_failed": pol.stats["failed"],
-                   "iterations_max": pol.stats["iterations_max"],
-                   "horizon_s": pol.horizon_s, "knots": pol.K, "flight_wall_s": round(time.perf_counter() - t0, 1)}
-    from highalpha_env.analysis.recoverable_nonlinear import cached_ceiling
-    full = test_starts(core)
-    ceiling, start = cached_ceiling(core.dyn, full)
-    out["ceiling_start"] = ceiling
-    if start is not None:
-        m = min(len(x0), ceiling["starts_solved"])
-        rec = start[:m]
-        share = float(rec.mean())
-        out["ceiling_start"].pop("slice_beta_p", None)
-        ok = fl.success[:m]
-        out["targets"] = {
-            "decision_median_s": {"value": out["nmpc"]["decision_median_s"], "target": 0.020,
-                                  "ratio": out["nmpc"]["decision_median_s"] / 0.020},
-            "start_success_vs_ceiling": {"draws": m, "ceiling_recoverable": int(rec.sum()),
-                                         "nmpc_success": int(ok.sum()),
-                                         "ratio": float(ok.mean()) / share if share > 0 else None, "target": 0.9},
-            "success_of_recoverable": float(ok[rec].mean()) if rec.any() else None,
-            "lqr_bryson_success_of_recoverable": float(base.success[:m][rec].mean()) if rec.any() else None,
-        }
+    cmd = "python benchmarks/nmpc_speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    if a.merge:
+        out = {"command": cmd, **merge(a.merge)}
+    else:
+        obs = [s.strip() for s in a.observe.split(",") if s.strip()]
+        bad = [s for s in obs if s not in PATTERNS]
+        if bad or not obs:
+            raise SystemExit(f"--observe {a.observe!r}: allowed {', '.join(PATTERNS)} (comma-separated)")
+        core = make_core("nonlinear", a.alpha)
+        full = test_starts(core)
+        if a.batch:
+            try:
+                i0, i1 = (int(v) for v in a.batch.split(":"))
+            except ValueError:
+                raise SystemExit(f"--batch {a.batch!r}: expected A:B (start indices of the test set)") from None
+        else:
+            i0, i1 = 0, a.draws
+        if not 0 <= i0 < i1 <= len(full):
+            raise SystemExit(f"--batch {i0}:{i1} must lie within the test set's {len(full)} starts")
+        x0 = full[i0:i1]
+        out = {"command": cmd, "alpha_deg": a.alpha, "model": "nonlinear", "batch": [i0, i1], "draws": i1 - i0,
+               "test_seed": TEST_SEED, "variant": a.variant, "observe": obs, "horizon_s": a.horizon}
+        base = fly(make_controller("lqr-bryson", core), core, x0)
+        out["lqr-bryson"] = {"success": int(base.success.sum()), "departed": int(base.departed.sum()),
+                             "success_mask": base.success.tolist()}
+        from agents.nmpc import CEILING_OPTIONS
+        shared = (SharedCeiling(a.alpha, 10.0, CEILING_OPTIONS["coarse_s"]) if a.variant == "ceiling" else None)
+        out["nmpc"] = {}
+        for ob in obs:
+            c = make_core("nonlinear", a.alpha, observe=ob)
+            out["nmpc"][ob] = fly_pattern(c, x0, a, shared)
+        from highalpha_env.analysis.recoverable_nonlinear import cached_ceiling
+        ceiling, start = cached_ceiling(core.dyn, full)
+        ceiling.pop("slice_beta_p", None)
+        out["ceiling_start"] = ceiling
+        if start is not None and i1 <= ceiling["starts_solved"]:
+            out["ceiling_mask"] = start[i0:i1].tolist()
+        out["targets"] = targets(out)
     text = json.dumps(out, indent=1)
     print(text)
     if a.json:

@@ -47,3 +47,37 @@ def test_recovers_a_mild_start_the_open_loop_departs_from(core):
     assert fly(make_controller("none", core), core, x0).departed[0]
     fl = fly(NMPCPolicy(core), core, x0, duration_s=7.0)
     assert fl.success[0] and not fl.departed[0], (fl.recovery_time_s, fl.departure_time_s)
+
+
+@pytest.mark.slow
+def test_ceiling_first_recovers_a_start_the_ceiling_certifies_and_lqr_bryson_loses():
+    # START draw 0 of the test set (β 7.7°, lag states 0): docs/results/nonlinear_ceiling.json
+    # certifies it recoverable, lqr-bryson departs from it (docs/results/nmpc.json masks). With the
+    # full state, the ceiling's plan as the first decision and real-time iterations tracking it
+    # must recover it: a trim-tracking NMPC from cold guesses does not (module docstring). Breaks
+    # if the reference is dropped (trim tracking), the shift or the clock is wrong, or the plan
+    # is put on the wrong knots. ~30 s (one ceiling solve, ~13 s, and a 13 s flight).
+    from agents.nmpc import ceiling_nmpc
+    from agents.protocol import test_starts
+
+    core = make_core("nonlinear", 40.0, observe="full")
+    x0 = test_starts(core)[:1]
+    assert fly(make_controller("lqr-bryson", make_core("nonlinear", 40.0)), make_core("nonlinear", 40.0),
+               x0).departed[0]
+    pol = ceiling_nmpc(core)
+    fl = fly(pol, core, x0, duration_s=13.0)
+    assert pol.stats["ceiling"] == ["recoverable"]
+    assert fl.success[0] and not fl.departed[0], (fl.recovery_time_s, fl.departure_time_s)
+
+
+def test_ceiling_first_needs_the_box_and_a_matching_ceiling(core):
+    with pytest.raises(ValueError, match="terminal='box'"):
+        NMPCPolicy(core, first="ceiling")
+
+    class Other:  # a ceiling on other knots than this NMPC's: its plan would be misread
+        T, h, K = 10.0, 0.25, 48
+
+    pol = NMPCPolicy(make_core("nonlinear", 40.0, observe="full"), terminal="box", first="ceiling",
+                     coarse_s=0.2, horizon_s=3.0, ceiling=Other())
+    with pytest.raises(ValueError, match="coarse_s = 0.2 s must match"):
+        pol.predict(np.zeros((1, core.n + 2)))
