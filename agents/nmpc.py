@@ -88,6 +88,13 @@ steady-state Kalman estimator of ``lqr-bryson`` (:class:`agents.linear.KalmanEst
 Qn = Rn = I, on the linearisation at β = 0), lag states started at 0: the simplest honest
 choice, the same information as the linear controllers.
 
+``estimator="nonlinear"`` replaces the linear prediction by the nonlinear model's own step
+(the production Stepper along the applied deflections' ramp), takes the measured β, p, r, φ as
+they are (the evaluation's measurements are noise-free) and corrects the lag states with the lag
+rows of the same Kalman gain times the sample period: a Luenberger observer on the nonlinear
+model. The linear estimator mis-predicts the lag rows at large sideslip, which the ceiling's
+narrow manoeuvres do not forgive (docs/results/nmpc.json).
+
 Between decisions the policy commands the ramp from δ₀ to the plan's D_1 in equal steps of the
 env's dt (as :class:`agents.mpc.MPCPolicy`'s ``hold_mode="ramp"``): each step asks the actuator
 for at most δ̇_max dt, so the rate limiter never engages and the applied deflection is the
@@ -169,6 +176,9 @@ class NMPCPolicy:
         ``terminal="box"``; module docstring).
     polish : bool
         With ``first="ceiling"``: solve this NLP from the ceiling's plan before the first move.
+    estimator : {"kalman", "nonlinear"}
+        Without the full state in the observation: ``lqr-bryson``'s linear Kalman estimator
+        (default) or the nonlinear-model observer (module docstring).
     ceiling : NonlinearCeiling, optional
         The ceiling ``first="ceiling"`` asks (its T and knot spacing must be ``box_s`` and
         ``coarse_s``); default one built on first use. Anything with ``solve(x0, d0)`` returning
@@ -190,7 +200,8 @@ class NMPCPolicy:
                  soft_weight=(100.0, 1000.0), terminal: str = "lqr", max_iter: int = 40, Qn=None, Rn=None,
                  solver: str = "rti", rti_iter: int = 1, qpsol: str = "osqp", box_s: float = BOX_S,
                  box_weight=(1.0, 10.0), box_margin: float = 0.05, first_max_iter: int = 300,
-                 resolve_slack: float = 1e-3, first: str = "guesses", polish: bool = False, ceiling=None):
+                 resolve_slack: float = 1e-3, first: str = "guesses", polish: bool = False, ceiling=None,
+                 estimator: str = "kalman"):
         import casadi as ca
 
         u = env_core(core)
@@ -369,8 +380,14 @@ class NMPCPolicy:
         self._full = [self.obs_layout.index(s) for s in dyn.state_names] \
             if all(s in self.obs_layout for s in dyn.state_names) else None
         self.estimator = None
+        if estimator not in ("kalman", "nonlinear"):
+            raise ValueError(f"estimator = {estimator!r}; allowed: 'kalman', 'nonlinear' (module docstring)")
+        self.estimator_kind = estimator
         if self._full is None:
-            self.estimator = KalmanEstimator(dyn.A, dyn.B, kalman_gain(dyn.A, np.eye(4, n), Qn, Rn), self.dt)
+            Lk = kalman_gain(dyn.A, np.eye(4, n), Qn, Rn)
+            self.estimator = KalmanEstimator(dyn.A, dyn.B, Lk, self.dt)
+            self._L_lag = Lk[4:].copy()
+            self._stepper = dyn.stepper(self.dt) if estimator == "nonlinear" else None
         # the cold guess's feedback: the ceiling's full-state lqr-bryson gain (an input the env
         # does not command has its row zeroed)
         self._Kfb = lqr_gain(dyn) * used[:, None]
@@ -437,7 +454,7 @@ class NMPCPolicy:
             if fresh:
                 self._xhat = self.estimator.start(y, "measured")
             elif self._last is not None:
-                self._xhat = self.estimator.advance(self._xhat, self._last, yd)
+                self._xhat = self._advance(self._xhat, self._last, yd)
             if not fresh and restart.any():
                 self._xhat[restart] = self.estimator.start(y[restart], "measured")
         self._last = yd
@@ -456,6 +473,21 @@ class NMPCPolicy:
         act = cmd[:, list(self.inputs)] / self.u_scale
         st = self._get_state()
         return (act[0] if single else act), st
+
+    def _advance(self, xhat, last, yd):
+        """The next estimate from the last and this (δ, y) sample (N, 6) (module docstring)."""
+        if self._stepper is None:
+            return self.estimator.advance(xhat, last, yd)
+        from highalpha_env.dynamics import SideslipRangeError
+        try:  # the nonlinear model along the applied deflections' ramp, as the plant
+            pred = self._stepper.step(xhat, last[:, :2], yd[:, :2])
+        except SideslipRangeError:  # the estimate left the tables: the linear estimator's step instead
+            return self.estimator.advance(xhat, last, yd)
+        y = yd[:, 2:]
+        out = pred.copy()
+        out[:, :4] = y  # noise-free measurement of the rigid states
+        out[:, 4:] += self.dt * (y - pred[:, :4]) @ self._L_lag.T  # lag rows of the Kalman gain
+        return out
 
     def _params(self, r, x0, d0):
         """The NLP's parameters of row r: (x0, d0) and, with the box, its bound per knot."""

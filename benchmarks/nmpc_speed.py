@@ -8,7 +8,8 @@ Flies ``lqr-bryson`` and the NMPC from starts ``A..B-1`` of the protocol's test 
 (agents.protocol.test_starts: START distribution, seed 2026; default the first ``--draws``) on the
 nonlinear plant for the full episode, once per information pattern of ``--observe``: ``full``
 (the env's ``observe="full"``: the true state, lag states included, the ceiling's information)
-and ``measured`` (the default observation; the NMPC runs lqr-bryson's Kalman estimator).
+and ``measured`` (the default observation; the NMPC runs lqr-bryson's Kalman estimator) or
+``measured-nl`` (the same observation, the NMPC's nonlinear-model observer, ``estimator="nonlinear"``).
 ``--variant ceiling`` (default) is the registry's ``nmpc-ceiling`` (agents.nmpc.ceiling_nmpc: the
 first decision is the nonlinear ceiling's plan, NonlinearCeiling.solve, then real-time iterations
 tracking it; ``--horizon`` its horizon, s); ``plain`` is ``nmpc`` (tracking to trim). The
@@ -44,7 +45,8 @@ from agents.protocol import TEST_SEED, test_starts  # noqa: E402
 from agents.registry import make_controller  # noqa: E402
 from highalpha_env.rollout import fly, make_core  # noqa: E402
 
-PATTERNS = ("full", "measured")
+#: information pattern -> (the env's observe option, NMPCPolicy's estimator)
+PATTERNS = {"full": ("full", "kalman"), "measured": ("measured", "kalman"), "measured-nl": ("measured", "nonlinear")}
 TARGET_MEDIAN_S, TARGET_RATIO = 0.020, 0.9
 
 
@@ -80,13 +82,14 @@ def _finite(v):
     return [None if not math.isfinite(t) else round(float(t), 2) for t in v]
 
 
-def fly_pattern(core, x0, a, ceiling):
+def fly_pattern(core, x0, a, ceiling, estimator="kalman", tag=None):
     """One information pattern's flights: its JSON record and the per-decision times."""
     kw = {"horizon_s": a.horizon} if a.horizon is not None else {}
+    kw["estimator"] = estimator
     pol = ceiling_nmpc(core, ceiling=ceiling, **kw) if a.variant == "ceiling" else NMPCPolicy(core, **kw)
     t0 = time.perf_counter()
     if ceiling is not None:
-        ceiling.observe = core.observe
+        ceiling.observe = tag
     fl = fly(pol, core, x0)
     ts = np.array(pol.stats["solve_s"])
     first = np.zeros(len(ts), bool)
@@ -95,7 +98,7 @@ def fly_pattern(core, x0, a, ceiling):
     if ceiling is not None:  # a plan another pattern solved: count the ceiling's own time, as if solved here
         for i, x in enumerate(x0):
             ft[i] += ceiling.seconds.get(np.asarray(np.r_[x, 0.0, 0.0], float).tobytes(), 0.0) \
-                if ceiling.first_by.get(np.asarray(np.r_[x, 0.0, 0.0], float).tobytes()) != core.observe else 0.0
+                if ceiling.first_by.get(np.asarray(np.r_[x, 0.0, 0.0], float).tobytes()) != tag else 0.0
     ts = np.r_[ft, ts[~first]]
     first = np.zeros(len(ts), bool)
     first[:len(x0)] = True
@@ -187,7 +190,8 @@ def main(argv=None):
     ap.add_argument("--batch", default=None, help="A:B, starts A..B-1 of the test set instead of --draws")
     ap.add_argument("--variant", choices=("ceiling", "plain"), default="ceiling",
                     help="nmpc-ceiling (the ceiling's plan first, default) or nmpc (tracking to trim)")
-    ap.add_argument("--observe", default="full,measured", help="information patterns, comma-separated: full, measured")
+    ap.add_argument("--observe", default="full,measured",
+                    help="information patterns, comma-separated: full, measured (Kalman), measured-nl (nonlinear observer)")
     ap.add_argument("--horizon", type=float, default=None, help="NMPC horizon, s (default the variant's)")
     ap.add_argument("--merge", nargs="+", default=None, help="batch JSONs to join (nothing is flown)")
     ap.add_argument("--json", default=None, help="also write the JSON here")
@@ -221,8 +225,8 @@ def main(argv=None):
         shared = (SharedCeiling(a.alpha, 10.0, CEILING_OPTIONS["coarse_s"]) if a.variant == "ceiling" else None)
         out["nmpc"] = {}
         for ob in obs:
-            c = make_core("nonlinear", a.alpha, observe=ob)
-            out["nmpc"][ob] = fly_pattern(c, x0, a, shared)
+            c = make_core("nonlinear", a.alpha, observe=PATTERNS[ob][0])
+            out["nmpc"][ob] = fly_pattern(c, x0, a, shared, PATTERNS[ob][1], ob)
         from highalpha_env.analysis.recoverable_nonlinear import cached_ceiling
         ceiling, start = cached_ceiling(core.dyn, full)
         ceiling.pop("slice_beta_p", None)
