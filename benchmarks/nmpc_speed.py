@@ -142,6 +142,26 @@ def targets(out):
     return t
 
 
+def rows(out):
+    """One table row per information pattern (docs/results/tables.toml ``nmpc_a40``)."""
+    rs = []
+    for ob in out["observe"]:
+        r, t = out["nmpc"][ob], out["targets"][ob]
+        dep = [v for v in r["departure_time_s"] if v is not None]
+        sv = t.get("start_success_vs_ceiling", {})
+        rs.append({"pattern": ob, "draws": len(r["success_mask"]), "success": r["success"],
+                   "ceiling_recoverable": sv.get("ceiling_recoverable"), "ratio": sv.get("ratio"),
+                   "lqr_bryson_success": out["lqr-bryson"]["success"],
+                   "departure_median_s": float(np.median(dep)) if dep else None,
+                   "decision_median_ms": 1e3 * r["decision_s"]["median_s"],
+                   "decision_p90_ms": 1e3 * r["decision_s"]["p90_s"],
+                   "later_worst_s": r["later_decision_s"].get("worst_s"),
+                   "first_median_s": r["first_decision_s"].get("median_s"),
+                   "first_worst_s": r["first_decision_s"].get("worst_s"),
+                   "resolves": r["resolves"], "decisions": r["decision_s"]["n"]})
+    return rs
+
+
 def merge(paths):
     """Join batch JSONs (consecutive batches of the same settings) into one record."""
     parts = [json.loads(Path(p).read_text()) for p in paths]
@@ -180,6 +200,7 @@ def merge(paths):
     if all(j.get("ceiling_mask") is not None for j in parts):
         out["ceiling_mask"] = sum((j["ceiling_mask"] for j in parts), [])
     out["targets"] = targets(out)
+    out["rows"] = rows(out)
     return out
 
 
@@ -234,6 +255,7 @@ def main(argv=None):
         if start is not None and i1 <= ceiling["starts_solved"]:
             out["ceiling_mask"] = start[i0:i1].tolist()
         out["targets"] = targets(out)
+        out["rows"] = rows(out)
     text = json.dumps(out, indent=1)
     print(text)
     if a.json:
