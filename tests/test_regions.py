@@ -344,3 +344,56 @@ def test_estimator_start_measured_or_zero():
     assert np.abs(st[0] - st_m[0]).max() < 0.01 * err0  # the estimators forget their start
     with pytest.raises(ValueError, match="estimator_start 'hot'"):
         LQRPolicy(core, estimator_start="hot")
+
+
+class _Biased:
+    """``lqr-bryson`` plus a constant command offset: its closed loop settles at a fixed point a
+    little off trim (state norm ~1e-3, inside the ball), as a learned policy whose output at
+    trim is not exactly zero does."""
+
+    def __init__(self, inner, bias):
+        self.inner, self.bias = inner, bias
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        a, s = self.inner.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        return a + self.bias, s
+
+
+def test_a_fixed_point_inside_the_ball_converges_whatever_rounding_says():
+    """Every row of a loop that settles at a fixed point inside the ball has converged; with
+    the shrinking test alone, rounding decided (0.6 of these 40 rows)."""
+    from highalpha_env.analysis.cases import case_core
+    from highalpha_env.analysis.regions import BALL, converged
+    from highalpha_env.rollout import fly
+
+    core = case_core("unsteady", 40.0, criterion="convergence")
+    policy = _Biased(make_controller("lqr-bryson", core), 0.002)
+    rng = np.random.default_rng(1)
+    X = np.zeros((40, core.dyn.n))
+    X[:, 0], X[:, 1] = np.radians(rng.uniform(-3, 3, 40)), np.radians(rng.uniform(-10, 10, 40))
+    H = 60.0
+    k_before = round((H - H / 10) / core.dt)
+    before = {}
+
+    def keep(k, obs, start, action, result):
+        if k + 1 == k_before:
+            before["x"] = result[4]["state"].copy()
+
+    f = fly(policy, core, X, H, norm_times_s=(H,), observer=keep)
+    assert not f.departed.any() and (f.norms[:, -1] < BALL).all() and (f.norms[:, -1] > BALL / 100).all()
+    assert converged(f, before["x"]).all()
+
+
+def test_a_state_still_moving_inside_the_ball_and_growing_has_not_converged():
+    """The at-rest branch is no loophole: a row inside the ball whose norm grew and which moved
+    by twice REST over τ (a slow drift, a small limit cycle) fails; one that moved by half passes."""
+    from highalpha_env.analysis.regions import REST, _converged
+    from highalpha_env.rollout import _NORM_SCALE, state_norm
+
+    x_before = np.zeros((2, 6))
+    x_before[:, 0] = 0.005 * _NORM_SCALE[0]  # state norm 0.005: inside the ball
+    step = np.zeros((2, 6))
+    step[:, 0] = _NORM_SCALE[0] * np.array([2.0, 0.5]) * REST
+    x_end = x_before + step  # grows in both rows
+    verdict = _converged(np.zeros(2, bool), state_norm(x_end), x_before, x_end, None)
+    assert list(verdict) == [False, True]

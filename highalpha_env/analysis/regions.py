@@ -67,6 +67,11 @@ ANGLE_LIMIT_DEG = 90.0
 #: units (1 = one departure limit): 0.25° of β, 1.2°/s of p, 0.6°/s of r, 0.6° of φ — below
 #: one lattice cell of any map here and well inside the env's recovery box (1°, 2°/s)
 BALL = 0.01
+#: :func:`converged`: a row that moved less than this (state_norm units, 1 % of the ball) between
+#: H − τ and H is at rest: a fixed point inside the ball (a learned policy's tiny trim offset)
+#: converged, whether rounding makes V(x(H)) a hair above or below V(x(H − τ)). A limit cycle
+#: or a drift that moves the state by 1e-4 (0.0025° of β) over τ is not at rest.
+REST = 1e-2 * BALL
 #: :func:`convergence_horizon`: horizon / slowest closed-loop time constant
 HORIZON_FACTOR = 10.0
 #: :class:`LinearClosedLoop`: a certificate holds with this relative margin on every limit, and
@@ -316,10 +321,13 @@ def converged(flight, x_before: np.ndarray, P: np.ndarray | None = None, ball: f
 
     A row has converged when it never left the model's validity (``departed`` false under
     ``envelope=False``), its :func:`~highalpha_env.rollout.state_norm` at H is within
-    ``ball`` of trim, and it is still shrinking there: V(x(H)) ≤ V(x(H − τ)) with τ = H / 10
+    ``ball`` of trim, and it is still shrinking there — V(x(H)) ≤ V(x(H − τ)) with τ = H / 10
     (one slowest time constant for the default horizon) and V the design closed loop's
-    Lyapunov function (:func:`lyapunov_matrix`; the squared state norm when ``P`` is None). A
-    saturated limit cycle or a drift inside the ball fails the second test.
+    Lyapunov function (:func:`lyapunov_matrix`; the squared state norm when ``P`` is None) —
+    or at rest: the state norm of x(H) − x(H − τ) is at most :data:`REST`. A saturated limit
+    cycle or a drift inside the ball fails the second test. A fixed point inside the ball
+    passes it: there V(x(H)) − V(x(H − τ)) is rounding noise of either sign, which decided
+    about half of such rows before the at-rest branch.
 
     Parameters
     ----------
@@ -339,7 +347,8 @@ def _converged(departed, norm_end, x_before, x_end, P, ball=BALL):
         v0, v1 = (np.linalg.norm(x[:, :4], axis=1) for x in (x_before, x_end))
     else:
         v0, v1 = (np.einsum("ij,jk,ik->i", x, P, x) for x in (x_before, x_end))
-    return ~departed & (norm_end <= ball) & (v1 <= v0)
+    at_rest = state_norm(np.asarray(x_end) - np.asarray(x_before)) <= REST
+    return ~departed & (norm_end <= ball) & ((v1 <= v0) | at_rest)
 
 
 class LinearClosedLoop:

@@ -29,6 +29,21 @@ def draw_boundary(ax, dyn, sl: Slice, inputs: str, rate_limits: bool, label: str
     ax.set_ylim(y0, y1)
 
 
+def draw_recoverable(ax, dyn, sl: Slice, constraints, inputs: str, rate_limits: bool, label: str, **kw):
+    """The recoverable set's polygon in C (:func:`~.regions.recoverable_mask`) with ``inputs``;
+    returns its lattice mask. ``label`` gets the share of the window it covers."""
+    mask, poly = recoverable_mask(dyn, sl, constraints, inputs, rate_limits)[:2]
+    closed = np.vstack([poly, poly[:1]])
+    ax.plot(closed[:, 0], closed[:, 1], label=f"{label} ({mask.mean():.0%} of the window)", **kw)
+    return mask
+
+
+def _constrained(core, constraints) -> bool:
+    """A set C to draw recoverable sets in: given, not ``none``, on a linear model (the LP's)."""
+    return (constraints is not None and constraints.name != "none"
+            and not getattr(core.dyn.aero, "is_nonlinear", False))
+
+
 def draw_mask(ax, sl: Slice, mask, **kw):
     """The outline of a lattice mask (contour at 0.5)."""
     a, b = sl.axes_deg()
@@ -125,7 +140,8 @@ def plot_fig10(path, core, policies: dict, grid: int = 41, model: str | None = N
     """The paper's Fig. 10 (unsteady model, α0 = 40° by default of the CLI).
 
     (a) thrust vectoring + aileron vs aileron alone, controllable regions in (β, p); (b) the
-    same inputs with and without the 50°/s rate limit in (β, r); (c), (d) the attraction
+    same inputs with and without the 50°/s rate limit in (β, r) — in a set C (below) each
+    beside its recoverable set in C, what the state constraints leave of it; (c), (d) the attraction
     regions of ``policies`` ({name: (policy, color)}: the paper's LQR and pole placement) over
     the controllable region in (β, p) and (β, r). ``core`` is noise-free, both inputs, with
     the envelope that ``criterion`` needs. Windows: 1.3 × the region's extent per axis.
@@ -145,6 +161,11 @@ def plot_fig10(path, core, policies: dict, grid: int = 41, model: str | None = N
                   color="k", lw=2)
     draw_boundary(ax, core.dyn, sp, "aileron", True, f"δ_a only ({ail.sum() * cell:.3g} deg²/s, "
                   f"{ail.sum() / max(both.sum(), 1):.0%})", color="tab:red", lw=2, ls="--")
+    if _constrained(core, constraints):  # what C leaves of each: the recoverable sets, dotted
+        draw_recoverable(ax, core.dyn, sp, constraints, "tv,aileron", True, "recoverable in C, δ_Tψ + δ_a",
+                         color="k", lw=1.5, ls=":")
+        draw_recoverable(ax, core.dyn, sp, constraints, "aileron", True, "recoverable in C, δ_a only",
+                         color="tab:red", lw=1.5, ls=":")
     ax.set_title("(a) effect of thrust vectoring, (β, p)")
     wide = _slice(core, "beta,r", grid, lag_start, rate_limits=False)  # holds the larger, unrated region
     amp = controllable_mask(core.dyn, wide, "tv,aileron", False)
@@ -153,6 +174,11 @@ def plot_fig10(path, core, policies: dict, grid: int = 41, model: str | None = N
     draw_boundary(ax, core.dyn, wide, "tv,aileron", False, "amplitude limits only", color="tab:gray", lw=2, ls="--")
     draw_boundary(ax, core.dyn, wide, "tv,aileron", True,
                   f"with 50°/s rate limits ({rated.sum() / max(amp.sum(), 1):.0%} of the area)", color="k", lw=2)
+    if _constrained(core, constraints):
+        draw_recoverable(ax, core.dyn, wide, constraints, "tv,aileron", False, "recoverable in C, amplitude only",
+                         color="tab:gray", lw=4, alpha=0.5)  # wide: the rated set may lie on it
+        draw_recoverable(ax, core.dyn, wide, constraints, "tv,aileron", True, "recoverable in C, rate-limited",
+                         color="k", lw=1.5, ls=":")
     ax.set_title("(b) effect of the rate limit, (β, r)")
     sr = _slice(core, "beta,r", grid, lag_start)
     cache = {}
