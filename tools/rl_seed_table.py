@@ -10,6 +10,9 @@ trailing ``_s<seed>``. Without ``--eval-json`` the policies are flown by
 ``python eval.py --controllers lqr-bryson,<copies named NAME>`` (``eval.py`` names a file
 controller by its stem, so the files are copied to ``out/rl_seed_table/NAME.*`` first); with
 it, the figures come from those ``eval.py`` JSONs (each must hold ``lqr-bryson`` and the names).
+``--keep OLD.json`` keeps the rows of an earlier table of this tool (e.g. the ``--out`` file
+itself, so a pilot table grows run by run) except those named again; its ``lqr-bryson`` must
+be the one measured now, or the ratios would not compare.
 
 Targets (unsteady model, α0 = 40°): travel ≤ 3 × lqr-bryson's, success ≥ 0.95, task attraction
 ≥ 1.05 × lqr-bryson's, convergence coverage ≥ lqr-bryson's.
@@ -56,6 +59,17 @@ def row(name: str, figs: dict, ref: dict, meta: dict) -> dict:
     return r
 
 
+def kept_rows(old_path: Path, ref: dict, names: set) -> list:
+    """The rows of the earlier table ``old_path`` not in ``names``; refuse a different reference."""
+    old = json.loads(old_path.read_text())
+    for k in FIGURES:
+        a, b = old["reference"][k], ref[k]
+        if not abs(a - b) <= 1e-9 * max(1.0, abs(b)):
+            raise SystemExit(f"--keep {old_path}: its lqr-bryson {k} = {a!r}, measured now {b!r}; the ratios "
+                             f"of the kept rows would not compare (rerun those rows instead)")
+    return [r for r in old["rows"] if r["name"] not in names]
+
+
 def summary(rows: list) -> list:
     """Per recipe: the number of seeds, the mean and the worst seed of every figure and ratio."""
     out = []
@@ -76,6 +90,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("policies", nargs="+", type=_pair, metavar="NAME=PATH")
     ap.add_argument("--out", required=True, metavar="OUT.json")
+    ap.add_argument("--keep", metavar="OLD.json",
+                    help="keep the rows of this earlier table of the tool (not those named again)")
     ap.add_argument("--eval-json", action="append", default=[], metavar="E.json",
                     help="eval.py JSONs holding lqr-bryson and the names (default: fly them now)")
     args = ap.parse_args(argv)
@@ -107,6 +123,8 @@ def main(argv=None) -> int:
         ref_here = src["controllers"]["lqr-bryson"]
         ref = ref or ref_here
         rows.append(row(name, src["controllers"][name], ref_here, metas[name]))
+    if args.keep:
+        rows = kept_rows(Path(args.keep), ref, {r["name"] for r in rows}) + rows
     out = {"command": "python tools/rl_seed_table.py " + " ".join(shlex.quote(a) for a in
                                                                   (sys.argv[1:] if argv is None else argv)),
            "reference": {"name": "lqr-bryson", **{k: ref[k] for k in FIGURES}}, "targets": TARGETS,
