@@ -54,6 +54,7 @@ _COMMON = {
                          # the policy's estimator stays the nominal one
     "alpha_range": None,  # [lo, hi] deg: each draw's alpha0 uniform in it, alpha0 a feature (a policy scheduled over alpha0)
     # --- CAPS-style smoothness regularisation of the actor (agents.rl.smoothness; 0: off) ---
+    # (SAC's weights; PPO overrides them with 0.1 each, HYPERPARAMS["ppo"])
     # 0.3 each: PPO travel 1632° -> 53° in 30 s (lqr-bryson 51°) at success 1.00; 1.0 each
     # over-smooths (success 0.39); an action-rate cost in the reward alone (w_Δ 0.5) does not
     # smooth (1764°) (docs/learning_curves/README.md pilots, 1/3-length runs)
@@ -93,6 +94,16 @@ HYPERPARAMS = {
     },
     "ppo": {
         **_COMMON,
+        # PPO's own training starts and smoothness weights (SAC keeps _COMMON's): the START draws are
+        # recovered early, so the task attraction is learnt on the wide starts alone; p_wide 0.25 -> 0.5
+        # and CAPS 0.3 -> 0.1 (our reading, not tested: PPO's loss is advantage-normalised, so a CAPS
+        # weight weighs more against it than against SAC's) took seed 0 at 1/3 length from 1.03 to 1.07 (p_wide), 1.11 (CAPS) and 1.15 (both) x
+        # lqr-bryson's task attraction, travel ~1.1 x (pilots pw50, caps01, pw50_caps01; p_wide 0.75:
+        # 1.03, it learns the START draws later: docs/results/rl_pilots_unsteady_a40.json)
+        "p_wide": 0.5,
+        "caps_temporal": 0.1,
+        "caps_spatial": 0.1,
+        "caps_trim": 0.1,
         "n_envs": 64,           # rows of one batched core: 4096 decisions per update
         "warm_start": None,     # None: from scratch; or a classical teacher to imitate first (needs estimator=None)
         "warm_start_log_std": -1.5,  # action log-std after a warm start (std 0.22 of the ±20° range)
