@@ -56,7 +56,7 @@ def test_ceiling_first_recovers_a_start_the_ceiling_certifies_and_lqr_bryson_los
     # full state, the ceiling's plan as the first decision and real-time iterations tracking it
     # must recover it: a trim-tracking NMPC from cold guesses does not (module docstring). Breaks
     # if the reference is dropped (trim tracking), the shift or the clock is wrong, or the plan
-    # is put on the wrong knots. ~30 s (one ceiling solve, ~13 s, and a 13 s flight).
+    # is put on the wrong knots. ~20 s (one ceiling solve, ~10 s, and a 13 s flight).
     from agents.nmpc import ceiling_nmpc
     from agents.protocol import test_starts
 
