@@ -486,19 +486,58 @@ class NonlinearLagSet:
     def _fusion(self):
         """Constants of the fused evaluation (:meth:`_rates_fused`), or None where it does not apply:
         it needs one group (every lag with the same ψ₁, ψ₂, τ ratio and band) and one static
-        vortex shape (the same c₃ and saturation s), as the aircraft tables give."""
+        vortex shape (the same c₃ and saturation s), as the aircraft tables give.
+
+        Scalars are kept as 0-d arrays: NumPy converts a Python float operand on every call, which
+        for N ~ 10³ costs a third of the call."""
         lags = self.lags
         if len(self._groups) != 1 or len({(g.cubic, g.sat) for g in lags}) != 1:
             return None
         first = lags[0]
         if first.band1 > first.band2:
             return None
-        col = lambda v: np.array(v, dtype=float)[:, None]  # noqa: E731  (L, 1): one row per lag
-        return {"scale": col([g._bd_sat if g._has_sat else g.beta_d for g in lags]),
-                "tau1": col([g.tau1 for g in lags]),
-                "att": [(j, g) for j, g in enumerate(lags) if g._fig7_att and g.att_beta != 0.0]}
+        c = lambda v: np.array(float(v))  # noqa: E731
+        L = len(lags)
+        hyst = {}
+        for j, g in enumerate(lags):
+            if g._has_hyst:
+                (b0, b1, b2, bf, b3), k0h, k2h, k3h = g._hyst
+                # the three smoothsteps of _add_hysteresis, one row each: S(|β|; bf, b3), S(b0, b1), S(b1, b2)
+                hyst[j] = (b0, (bf, b0, b1), (b3 - bf, b1 - b0, b2 - b1), c(k0h), c(k2h), c(k3h), c(g.hyst_strength))
+        return {"scale": [c(g._bd_sat if g._has_sat else g.beta_d) for g in lags],
+                "tau1": [g.tau1 for g in lags],
+                "att": [(j, c(g._att_gain)) for j, g in enumerate(lags) if g._fig7_att and g.att_beta != 0.0],
+                "poly": [(c(g.k0), c(g.k2), c(g.k3), c(g.k3_band)) for g in lags],
+                "hyst": hyst, "L": L,
+                # rows of the stacked |β| terms (see _rates_fused): Fig. 7's s (L + 1 times), then the band's w
+                "unit": [first._inv_d] * (L + 1) + [1.0 / first.ramp],
+                "c1": [1.0] + [6.0] * (L + 1), "c2": [-3.0] + [-15.0] * (L + 1), "c3": [2.5] + [10.0] * (L + 1),
+                "psi1": c(first.psi1), "psi2": c(first.psi2), "b2r": c(first.band2 + first.ramp),
+                "b1r": c(first.band1 - first.ramp), "dpsi": c(first.psi2 - first.psi1), "dtau": c(first._dtau),
+                "cubic": c(first.cubic), "sat": c(first.sat), "zero": c(0.0), "one": c(1.0),
+                "six": c(6.0), "fifteen": c(15.0), "ten": c(10.0)}
 
-    def rates_into(self, beta, cd, out, scale: float = 1.0, abs_beta=None, abs_max=None, return_dC: bool = False):
+    def _workspace(self, n_rows: int) -> dict:
+        """Buffers for :meth:`_rates_fused` on ``n_rows`` rows, with its row-wise constants written out
+        (NumPy's broadcasting of a column against a (k, N) array is several times slower than an
+        operation on two arrays of one shape). Nothing in them carries over between calls."""
+        f, N = self._fused, n_rows
+        L = len(self.lags)
+        full = lambda v: np.repeat(np.array(v, dtype=float)[:, None], N, axis=1)  # noqa: E731
+        ws = {"V": np.empty((L + 4, N)), "U2": np.empty((L + 2, N)), "Y": np.empty((L + 2, N)),
+              "phi": np.empty(N), "dC": np.empty((L, N)), "r": np.empty((L, N)), "t": np.empty(N),
+              "t2": np.empty(N), "corr": np.empty((L, N)), "sg": np.empty(N), "abs": np.empty(N)}
+        if f is not None:
+            ws.update(unit=full(f["unit"]), c1=full(f["c1"]), c2=full(f["c2"]), c3=full(f["c3"]),
+                      tau1=full(f["tau1"]))
+            if f["hyst"]:
+                ws.update(H=np.empty((3, N)), H2=np.empty((3, N)), H3=np.empty((3, N)))
+                for j, h in f["hyst"].items():
+                    ws[("hyst", j)] = (full(h[1]), full(h[2]))
+        return ws
+
+    def rates_into(self, beta, cd, out, scale: float = 1.0, abs_beta=None, abs_max=None, return_dC: bool = False,
+                   workspace=None):
         """dC_d/dt̂ / ``scale`` of every lag into ``out[:, j]``; returns C_att's nonlinear part per lag.
 
         Parameters
@@ -520,6 +559,10 @@ class NonlinearLagSet:
         return_dC : bool
             Also return ΔC = C_st − C_att − C_d, (L, N), each lag's distance from its static curve
             (what sets the stiffness of the lag rows, :meth:`stiffness_bound`).
+        workspace : dict, optional
+            Buffers from :meth:`_workspace` for ``len(beta)`` rows, owned by the caller (the
+            :class:`~highalpha_env.dynamics.Stepper`): the returned arrays are then views into
+            it, valid until its next use. Default: fresh buffers, nothing shared.
 
         Returns
         -------
@@ -529,7 +572,7 @@ class NonlinearLagSet:
         """
         a = np.abs(beta) if abs_beta is None else abs_beta
         if self._fused is not None:
-            corr, dC = self._rates_fused(beta, a, cd, out, scale, abs_max)
+            corr, dC = self._rates_fused(beta, a, cd, out, scale, abs_max, workspace)
             return (corr, dC) if return_dC else corr
         bb = beta * beta
         corr = [None] * len(self.lags)
@@ -584,91 +627,158 @@ class NonlinearLagSet:
             self._stiff_c = cached
         return cached
 
-    def _rates_fused(self, beta, a, cd, out, scale, amax=None):
-        """:meth:`rates_into` in fewer, larger NumPy calls, with every element computed by the same
-        operations in the same order as :meth:`NonlinearLag.evaluate` (so the same numbers, bit
-        for bit): the smoothsteps of Fig. 7's τ/C_att and of the band weight as one (2, N)
-        polynomial, the static vortex part tanh((β + c₃β³)/s) once for all lags (they share
-        c₃ and s) and each lag's C_β,d s times it, and the lag rows as one (L, N) array. For
-        N ~ 10³ every NumPy call costs about as much as its arithmetic, so the count of calls
-        is the cost (4 per RK4 step: 4 evaluations)."""
+    def _rates_fused(self, beta, a, cd, out, scale, amax=None, ws=None):
+        """:meth:`rates_into` in few NumPy calls on the buffers ``ws`` (:meth:`_workspace`; None: fresh
+        ones), with every element computed by the same operations in the same order as
+        :meth:`NonlinearLag.evaluate` (so the same numbers, bit for bit).
+
+        For N ~ 10³ a NumPy call costs about 0.7 µs whatever it does and 0.1 µs per 10³ elements,
+        so the count of calls is the cost (4 evaluations per RK4 step). Hence the stacking, which
+        leaves each element's operations as they are: the |β| rows V = [s (L + 1 times), w,
+        |β| − ψ₂, ·] with Fig. 7's s = (|β| − ψ₁)/(ψ₂ − ψ₁) and the band's distance w, and then the
+        C_att integral, τ's smoothstep (once per lag) and the band's as one Horner chain
+        Y = [((s − 3)s + 2.5)s² s², ((6s − 15)s + 10)s² s (L times), ((6w − 15)w + 10)w² w]; the
+        static vortex part tanh((β + c₃β³)/s) once for all lags (they share c₃ and s); the lag rows
+        as one (L, N) array; a fold's three smoothsteps as one (3, N) array. Rows that a batch does
+        not need (no |β| past ψ₁ or into the band) are computed and not used."""
         first, f = self.lags[0], self._fused
+        if ws is None:
+            ws = self._workspace(len(a))
         _, _, tau, att, band, signed, centred = self._groups[0]
         amax = float(a.max(initial=0.0)) if amax is None else amax
         tau, att = tau and amax > first.psi1, att and amax > first.psi1  # (else g = 1, q = 0: left out)
         band = band and amax > first.band1 - first.ramp
-        g = W = sgW = sgcW = q = None
+        L = f["L"]
+        g = g_rows = W = sgW = sgcW = q = None
+        mul = np.multiply
         if tau or att or band:
-            # smoothstep arguments, one row each: Fig. 7's s = (|β| − ψ₁)/(ψ₂ − ψ₁) and the distance
-            # into the band / ramp (see _sideslip_terms), clipped to [0, 1]
-            U = np.empty((int(tau or att) + int(band), len(a)))
-            if tau or att:
-                np.subtract(a, first.psi1, out=U[0])
-                U[0] *= first._inv_d
-            if band:
-                w = U[-1]
-                np.subtract(first.band2 + first.ramp, a, out=w)
-                np.minimum(w, a - (first.band1 - first.ramp), out=w)
-                w *= 1.0 / first.ramp
-            np.maximum(U, 0.0, out=U)
-            np.minimum(U, 1.0, out=U)
-            U2 = U * U
-            if tau or band:
-                P = 6.0 * U  # smoothstep s³(10 − 15s + 6s²), as _smoothstep_unit and _sideslip_terms
-                P -= 15.0
-                P *= U
-                P += 10.0
-                P *= U2
-                P *= U
+            V = ws["V"]
+            np.subtract(a, f["psi1"], out=V[:L + 1])
+            w = np.subtract(f["b2r"], a, out=V[L + 1])  # the distance into the band (see _sideslip_terms)
+            np.minimum(w, np.subtract(a, f["b1r"], out=V[L + 3]), out=w)
+            np.subtract(a, f["psi2"], out=V[L + 2])
+            U = V[:L + 2]
+            U *= ws["unit"]
+            np.maximum(V[:L + 3], f["zero"], out=V[:L + 3])  # (row L + 2: max(|β| − ψ₂, 0))
+            np.minimum(U, f["one"], out=U)
+            U2 = mul(U, U, out=ws["U2"])
+            Y = mul(U, ws["c1"], out=ws["Y"])  # smoothstep_integral's s⁴(5/2 − 3s + s²) and smoothstep's
+            Y += ws["c2"]  # s³(10 − 15s + 6s²), as _sideslip_terms
+            Y *= U
+            Y += ws["c3"]
+            Y *= U2
+            Y[0] *= U2[0]
+            mul(Y[1:], U[1:], out=Y[1:])
             if tau:
-                S = P[0]
-                S *= first._dtau
-                S += 1.0
-                g = np.divide(1.0, S, out=S)
+                g_rows = Y[1:L + 1]
+                g_rows *= f["dtau"]
+                g_rows += f["one"]
+                np.divide(f["one"], g_rows, out=g_rows)
+                g = g_rows[0]
             if att:
-                s, s2 = U[0], U2[0]
-                q = s - 3.0  # smoothstep_integral, as in _sideslip_terms
-                q *= s
-                q += 2.5
-                q *= s2
-                q *= s2
-                q *= first.psi2 - first.psi1
-                q += np.maximum(a - first.psi2, 0.0)
+                q = Y[0]
+                q *= f["dpsi"]
+                q += V[L + 2]
                 np.copysign(q, beta, out=q)  # = q sign β: q ≥ 0
             if band:
-                W = P[-1]
+                W = Y[L + 1]
                 if g is not None:
                     W *= g
                 if signed:
-                    sgW = np.sign(beta) * W
+                    sgW = np.sign(beta, out=ws["sg"])
+                    sgW *= W
                     if centred:
                         c = smoothstep(a, first.band1, first.band2)
                         c *= -2.0
                         c += 1.0
                         sgcW = c
                         sgcW *= sgW
-        phi = first.cubic * (beta * beta)  # static_delta, shared: the same c₃ and s for every lag
-        phi += 1.0
+        phi = mul(beta, beta, out=ws["phi"])  # static_delta, shared: the same c₃ and s for every lag
+        phi *= f["cubic"]
+        phi += f["one"]
         phi *= beta
         if first._has_sat:
-            phi /= first.sat
+            phi /= f["sat"]
             np.tanh(phi, out=phi)
-        dC = f["scale"] * phi  # (L, N): ΔC = C_st − C_att − C_d per lag
+        dC = ws["dC"]  # (L, N): ΔC = C_st − C_att − C_d per lag
+        for j in range(L):
+            mul(phi, f["scale"][j], out=dC[j])
         dC -= cd.T
+        r = ws["r"]
         if g is None:
-            r = dC / f["tau1"]
+            np.divide(dC, ws["tau1"], out=r)
         else:
-            r = dC * g
-            r /= f["tau1"]
+            mul(dC, g_rows, out=r)
+            r /= ws["tau1"]
+        t = ws["t"]
         for j, lag in enumerate(self.lags):
-            _add_polynomial(lag, r[j], dC[j], W if lag._has_band else None, sgW, sgcW)
-            _add_hysteresis(lag, r[j], dC[j], beta, a, g, amax)
+            rj, dj = r[j], dC[j]
+            k0, k2, k3, k3b = f["poly"][j]
+            # _add_polynomial's terms, in its order
+            if lag._has_k0:
+                rj += k0
+            if lag._has_k2:
+                mul(dj, k2, out=t)
+                t *= dj
+                rj += t
+            if lag._has_k3:
+                mul(dj, k3, out=t)
+                t *= dj
+                t *= dj
+                rj += t
+            if lag._has_band and W is not None:
+                if lag.k0_band != 0.0:
+                    rj += lag.k0_band * sgcW
+                mul(W, k3b, out=t)
+                t *= dj
+                if lag.k2_band != 0.0:
+                    t += lag.k2_band * sgW
+                t *= dj
+                t *= dj
+                rj += t
+            if j in f["hyst"]:
+                self._fold_into(rj, dj, beta, a, g, amax, f["hyst"][j], ws[("hyst", j)], ws, f)
         np.divide(r.T, scale, out=out)
-        corr = [None] * len(self.lags)
+        corr = [None] * L
         if q is not None:
-            for j, lag in f["att"]:
-                corr[j] = lag._att_gain * q
+            for j, gain in f["att"]:
+                corr[j] = mul(q, gain, out=ws["corr"][j])
         return corr, dC
+
+    @staticmethod
+    def _fold_into(r, dC, beta, a, g, amax, consts, rows, ws, f):
+        """:func:`_add_hysteresis` with its three smoothsteps as one (3, N) array (the same numbers)."""
+        b0, _, _, k0h, k2h, k3h, strength = consts
+        if amax <= b0:
+            return
+        x0, width = rows
+        H = np.subtract(a, x0, out=ws["H"])  # smoothstep: s = clip((x − x0)/(x1 − x0)), s³ (10 + s(6s − 15))
+        H /= width
+        np.maximum(H, f["zero"], out=H)
+        np.minimum(H, f["one"], out=H)
+        T = np.multiply(H, f["six"], out=ws["H2"])
+        T -= f["fifteen"]
+        T *= H
+        T += f["ten"]
+        C = np.multiply(H, H, out=ws["H3"])
+        C *= H
+        C *= T  # [S(|β|; bf, b3), S(b0, b1), S(b1, b2)]
+        fall = np.subtract(f["one"], C[0], out=C[0])
+        fall *= strength
+        if g is not None:
+            fall *= g
+        sig = C[1]
+        sig *= fall
+        kap = C[2]
+        kap *= fall
+        kap *= k0h
+        u = np.multiply(dC, k3h, out=ws["t"])
+        u += np.copysign(k2h, beta, out=ws["t2"])
+        u *= sig
+        u *= dC
+        u *= dC
+        r += u
+        r += np.copysign(kap, beta, out=kap)
 
 
 class AeroModel:

@@ -177,7 +177,9 @@ class LateralDynamics:
                 else:
                     G[j, 1:3] = Jinv[:, {"Cl": 0, "Cn": 1}[g.coefficient]] * kl
             self._G = G
-            self._G_cols = [np.flatnonzero(G[j]) for j in range(len(self._nl))]
+            # the nonzero columns of each row, as a slice where contiguous (a view, not a copy)
+            self._G_cols = [c if len(c) == 0 or c[-1] - c[0] != len(c) - 1 else slice(int(c[0]), int(c[-1]) + 1)
+                            for c in (np.flatnonzero(G[j]) for j in range(len(self._nl)))]
 
     # ------------------------------------------------------------------ linear views
     def state_space(self) -> StateSpace:
@@ -227,31 +229,46 @@ class LateralDynamics:
             self._nonlinear_rates(x[:, 0], x[:, cols], dx, x=x)
         return dx
 
-    def _nonlinear_rates(self, beta, cd, dx, return_dC=False, x=None):
+    def _workspace(self, n_rows: int) -> dict:
+        """Buffers for :meth:`_nonlinear_rates` on ``n_rows`` rows (the lag set's and the kinematics')."""
+        ws = self._nl_stacked._workspace(n_rows)
+        ws["kin"], ws["kin_gain"] = np.empty((2, n_rows)), np.empty((2, n_rows))
+        ws["kin_gain"][0] = self._kin_gravity  # row 1 is tan α0 r, set at each use
+        ws["G"] = np.empty((n_rows, self.n))
+        return ws
+
+    def _nonlinear_rates(self, beta, cd, dx, return_dC=False, x=None, ws=None):
         """Into ``dx`` (N, n): the lag rows (eq. 6, 1/s), added C_att(β)'s nonlinear part and, with
         the states ``x`` (N, n), the nonlinear kinematics (:meth:`_add_kinematics`).
 
         ``beta`` (N,), ``cd`` (N, L) the lag states; ``dx`` holds the linear part x Aᵀ + u Bᵀ.
         Raises :class:`SideslipRangeError` first, evaluating nothing, if a β is outside the tables.
+        ``ws``: buffers of :meth:`_workspace` owned by the caller (a returned ΔC is then one of
+        them); None: fresh ones.
         """
-        ab = np.abs(beta)
-        amax = float(ab.max(initial=0.0))
+        if ws is None:
+            ws = self._workspace(len(beta))
+        ab = np.abs(beta, out=ws["abs"])
+        amax = float(np.maximum.reduce(ab, initial=0.0))
         if amax > self._beta_max:
             self._check_beta(beta)
         corr = self._nl_stacked.rates_into(beta, cd, dx[:, self._lag_cols], self._hat, abs_beta=ab, abs_max=amax,
-                                           return_dC=return_dC)
+                                           return_dC=return_dC, workspace=ws)
         if return_dC:
             corr, dC = corr
         if self._G is not None:
+            t = ws["G"]
             for j, e in enumerate(corr):
                 if e is not None:
-                    for col in self._G_cols[j]:
-                        dx[:, col] += self._G[j, col] * e
+                    cols = self._G_cols[j]  # G e into its columns (one product, one sum per element)
+                    g = self._G[j, cols]
+                    tj = np.multiply(e[:, None], g, out=t[:, :len(g)])
+                    dx[:, cols] += tj
         if x is not None:
-            self._add_kinematics(x, dx)
+            self._add_kinematics(x, dx, ws)
         return dC if return_dC else dx
 
-    def _add_kinematics(self, x, dx):
+    def _add_kinematics(self, x, dx, ws=None):
         """Add to ``dx`` the large-bank kinematics the linear rows of A leave out (nonlinear model).
 
         Eq. (8) is the linearisation of two exact relations about wings-level flight. The gravity
@@ -270,10 +287,23 @@ class LateralDynamics:
         φ̇, the cos β and sin β factors of the gravity and wind-axis terms (second order in β
         beside the first-order terms kept), and the loss of vertical lift cos φ (the height and
         speed are held at their trim, as in the paper's decoupled model).
+
+        ``ws``: buffers of :meth:`_workspace` (None: fresh ones). The two terms are computed as
+        one (2, N) array, [sin φ − φ, cos φ − 1] times [(g/V) cos α0, tan α0 r], and added to
+        the columns β̇, φ̇ in one call.
         """
+        if ws is None:
+            ws = self._workspace(len(x))
         phi = x[:, 3]
-        dx[:, 0] += self._kin_gravity * (np.sin(phi) - phi)
-        dx[:, 3] += self._kin_tan * x[:, 2] * (np.cos(phi) - 1.0)
+        k = ws["kin"]
+        np.sin(phi, out=k[0])
+        np.cos(phi, out=k[1])
+        k[0] -= phi
+        k[1] -= 1.0
+        gain = ws["kin_gain"]
+        np.multiply(x[:, 2], self._kin_tan, out=gain[1])
+        k *= gain
+        dx[:, 0:4:3] += k.T
 
     def _check_beta(self, beta):
         """Raise :class:`SideslipRangeError` if a sideslip of the batch ``beta`` (N,) is outside the tables."""
@@ -401,7 +431,7 @@ class Stepper:
             # column-major views (see above), kept between calls (nothing returned refers to
             # them) so that a big batch does not fault in fresh pages every step; this makes a
             # Stepper unsafe to share between threads
-            self._scratch = _rk4_scratch(n, N)
+            self._scratch = _rk4_scratch(self.dyn, N)
         lam = self._rk4(x, u0, u1, self.dt, out[:, :n], self._scratch, stiffness=True)
         out[:, n:] = u1
         self.last_substeps = 1
@@ -422,7 +452,7 @@ class Stepper:
         """Rows ``rows`` of ``out`` from ``zr = z[rows]`` by ``m`` RK4 sub-steps along the input ramp."""
         n, h = self._n, self.dt / m
         x, u0, u1 = zr[:, :n], zr[:, n:n + 2], zr[:, n + 2:]
-        scratch = _rk4_scratch(n, len(zr))
+        scratch = _rk4_scratch(self.dyn, len(zr))
         xs = np.array(x)
         nxt = np.empty_like(xs)
         for k in range(m):  # the input ramp u0 → u1 over dt, sub-step k over [k/m, (k + 1)/m]
@@ -451,7 +481,7 @@ class Stepper:
         With ``stiffness``, returns the lag rows' eigenvalue bound (L, N), 1/s, at ``x``.
         """
         dyn, n = self.dyn, self._n
-        S, K, tmp = scratch
+        S, K, tmp, ws = scratch
         S[0, :, :n], S[0, :, n:], S[3, :, n:] = x, u0, u1
         um = np.add(u0, u1, out=S[1, :, n:])
         um *= 0.5
@@ -463,7 +493,7 @@ class Stepper:
             s, k = S[i], K[i]
             np.matmul(s, self._ABt, out=k)  # the linear rows; the nonlinear lags' rows are replaced:
             # (each stage's sideslip is checked before it is evaluated, in _nonlinear_rates)
-            dC = dyn._nonlinear_rates(s[:, 0], s[:, cols], k, return_dC=stiffness and i == 0, x=s)
+            dC = dyn._nonlinear_rates(s[:, 0], s[:, cols], k, return_dC=stiffness and i == 0, x=s, ws=ws)
             if stiffness and i == 0:
                 lam = dyn._nl_stacked.stiffness_bound(dC, dyn._hat)
                 self._check_stiffness(lam, x, h)
@@ -478,7 +508,9 @@ class Stepper:
         return lam
 
 
-def _rk4_scratch(n, N):
-    """Column-major stage points (4, N, n + 2), stage derivatives (4, N, n) and a temporary (N, n)."""
+def _rk4_scratch(dyn, N):
+    """Column-major stage points (4, N, n + 2), stage derivatives (4, N, n), a temporary (N, n) and the
+    right-hand side's buffers (:meth:`LateralDynamics._workspace`) for ``N`` rows."""
+    n = dyn.n
     return (np.empty((4, n + 2, N)).transpose(0, 2, 1), np.empty((4, n, N)).transpose(0, 2, 1),
-            np.empty((n, N)).T)
+            np.empty((n, N)).T, dyn._workspace(N))
