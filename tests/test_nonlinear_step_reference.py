@@ -1,0 +1,100 @@
+"""The fast nonlinear step flies the same trajectories as a deliberately simple evaluation of it.
+
+``Stepper`` (``highalpha_env.dynamics``) integrates the nonlinear model with a fused, in-place
+evaluation of eq. (15) on preallocated buffers (``NonlinearLagSet._rates_fused``), written for
+speed. The reference here shares none of that code: the right-hand side is
+``highalpha_env.nonlinear_rhs.rhs_numpy`` (eq. 15 written once as plain per-component arithmetic,
+the form CasADi also evaluates), the integrator a textbook RK4 along the input ramp, sub-stepped
+per row by the rule the Stepper documents (m = ⌈|λ| dt / LAMBDA_DT⌉ from the lag rows'
+eigenvalue bound at the step's start). The Stepper flies a batch for 150 periods (3 s) and every
+period is recomputed by the reference from the Stepper's own state at its start, so that each
+comparison is of one period: flown freely side by side, the two drift apart by rounding-order
+differences amplified near the hysteresis folds (measured up to 3e-12 in 3 s at 35°), which says
+nothing about the step. A speed-up that changed any term, stage, weight, the sub-step rule or
+which rows it applies to moves a period's result by ≳ 1e-9; rounding-order differences are ~1e-15.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from highalpha_env.actuators import Actuators
+from highalpha_env.dynamics import LateralDynamics, Stepper
+from highalpha_env.nonlinear_rhs import RhsData, rhs_numpy
+from highalpha_env.task import departed
+
+DT, STEPS, ROWS = 0.02, 150, 64
+# Relative to each state's scale: |Δx| ≤ RTOL (|x| + 1e-3 · scale) with scale the typical size of
+# the state (0.1 rad, rad/s; 0.05 for the lag states), i.e. 1e-12 relative wherever a state is
+# not near zero. Measured: ~1e-14 per period.
+RTOL = 1e-12
+SCALE = np.array([0.1, 0.1, 0.1, 0.1, 0.05, 0.05])
+
+
+def _starts(dyn, rng):
+    """START-like states (|β| 5–20°, either sign; p, r ±5°/s; φ ±5°) with mixed lag starts:
+    at 0, on the static curve, or on its mirror (ΔC up to 2 C_st: stiff rows that need sub-steps)."""
+    x = np.zeros((ROWS, dyn.n))
+    x[:, 0] = np.radians(rng.uniform(5.0, 20.0, ROWS)) * rng.choice([-1.0, 1.0], ROWS)
+    x[:, 1:4] = np.radians(rng.uniform(-5.0, 5.0, (ROWS, 3)))
+    mode = rng.integers(0, 3, ROWS)
+    for j, g in enumerate(dyn._nl):
+        st = g.static_delta(x[:, 0])
+        x[:, 4 + j] = np.where(mode == 0, 0.0, np.where(mode == 1, st, -st))
+    return x
+
+
+def _reference_step(dyn, data, x, u0, u1):
+    """One period by textbook RK4 on ``rhs_numpy``, each row in its own number of sub-steps."""
+    lam = dyn._nl_stacked.stiffness_bound(
+        np.stack([g.static_delta(x[:, 0]) - x[:, 4 + j] for j, g in enumerate(dyn._nl)]), dyn._hat)
+    m_row = np.maximum(1, np.ceil(lam.max(axis=0) * DT / Stepper.LAMBDA_DT)).astype(int)
+    out = np.empty_like(x)
+    f = lambda xs, us: rhs_numpy(data, xs, us)  # noqa: E731
+    for m in np.unique(m_row):
+        rows = m_row == m
+        xs, a, b, h = x[rows], u0[rows], u1[rows], DT / m
+        for k in range(m):
+            ua, ub = a + (b - a) * (k / m), a + (b - a) * ((k + 1) / m)
+            um = 0.5 * (ua + ub)
+            k1 = f(xs, ua)
+            k2 = f(xs + 0.5 * h * k1, um)
+            k3 = f(xs + 0.5 * h * k2, um)
+            k4 = f(xs + h * k3, ub)
+            xs = xs + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        out[rows] = xs
+    return out, int(m_row.max())
+
+
+@pytest.mark.parametrize("alpha", [30.0, 35.0, 40.0])
+def test_fast_nonlinear_step_flies_the_reference_trajectories(ac, alpha):
+    """64 rows × 150 periods under random rate-limited commands at α0 = 30, 35 (the hysteresis
+    folds) and 40° (the k3 band): every period of the Stepper's trajectories equals the
+    reference's from the same state to 1e-12 relative, sub-stepped rows included; rows freeze
+    when they depart (as in the env)."""
+    dyn = LateralDynamics(ac, "nonlinear", alpha)
+    data = RhsData.of(dyn)
+    step = dyn.stepper(DT)
+    act = Actuators.from_aircraft(dyn.aircraft)
+    rng = np.random.default_rng(int(alpha * 10))
+    x = _starts(dyn, rng)
+    d = np.zeros((ROWS, 2))
+    live = ~departed(x)
+    worst, substeps, flown = 0.0, 1, 0
+    for _ in range(STEPS):
+        d1 = act.step(d, np.radians(20.0) * rng.uniform(-1.0, 1.0, (ROWS, 2)), DT)
+        xr = x.copy()
+        xr[live], m = _reference_step(dyn, data, x[live], d[live], d1[live])
+        x = x.copy()
+        x[live] = step.step(x[live], d[live], d1[live])
+        substeps = max(substeps, m, step.last_substeps)
+        err = np.abs(x - xr) / (np.abs(xr) + 1e-3 * SCALE)
+        worst = max(worst, float(err.max()))
+        flown += int(live.sum())
+        live &= ~departed(x)
+        d = d1
+    assert worst <= RTOL, f"max relative deviation {worst:.3g}"
+    assert flown >= ROWS * STEPS // 3, "most row-steps flown (the batch is a test of flight, not of departure)"
+    if alpha < 36.0:
+        assert substeps > 1, "the stiff starts exercise the sub-steps"
