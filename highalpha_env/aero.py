@@ -526,7 +526,8 @@ class NonlinearLagSet:
         full = lambda v: np.repeat(np.array(v, dtype=float)[:, None], N, axis=1)  # noqa: E731
         ws = {"V": np.empty((L + 4, N)), "U2": np.empty((L + 2, N)), "Y": np.empty((L + 2, N)),
               "phi": np.empty(N), "dC": np.empty((L, N)), "r": np.empty((L, N)), "t": np.empty(N),
-              "t2": np.empty(N), "corr": np.empty((L, N)), "sg": np.empty(N), "abs": np.empty(N)}
+              "t2": np.empty(N), "corr": np.empty((L, N)), "sg": np.empty(N), "abs": np.empty(N),
+              "stiff_abs": np.empty((L, N)), "lam": np.empty((L, N))}
         if f is not None:
             ws.update(unit=full(f["unit"]), c1=full(f["c1"]), c2=full(f["c2"]), c3=full(f["c3"]),
                       tau1=full(f["tau1"]))
@@ -592,7 +593,7 @@ class NonlinearLagSet:
                     corr[j] = g._att_gain * t[4]
         return (corr, dCs) if return_dC else corr
 
-    def stiffness_bound(self, dC, scale: float = 1.0) -> np.ndarray:
+    def stiffness_bound(self, dC, scale: float = 1.0, workspace=None) -> np.ndarray:
         """An upper bound of |∂(dC_d/dt)/∂C_d| per lag and row, 1/s, from ΔC (L, N).
 
         From eq. (6), ∂(dC_d/dt̂)/∂C_d = −(g/τ₁ + 2 k2,eff ΔC + 3 k3,eff ΔC²) with g = τ₁/τ(|β|),
@@ -602,14 +603,28 @@ class NonlinearLagSet:
         + 3 (|k3| + g_max (|k3_b| + σ_max k3_h)) ΔC²)/scale
         (``scale`` = b/2V, s, for 1/s). This is the eigenvalue of the lag row alone: the rows
         are the stiff part of the system (the rigid-body modes are ≤ a few 1/s).
+
+        ``workspace`` (:meth:`_workspace`, for ``dC.shape[1]`` rows): the result is then one of its
+        buffers, valid until its next use. Default: a new array.
         """
         c = self._stiffness_coeffs
-        a = np.abs(dC)
-        lam = c[2] * a
-        lam += c[1]
+        if workspace is None:
+            a = np.abs(dC)
+            lam = c[2] * a
+            lam += c[1]
+            lam *= a
+            lam += c[0]
+            lam /= scale
+            return lam
+        full = workspace.get("stiff")
+        if full is None:  # the coefficients written out over the rows (no broadcasting, as _workspace)
+            full = workspace["stiff"] = tuple(np.repeat(v, dC.shape[1], axis=1) for v in c)
+        a = np.abs(dC, out=workspace["stiff_abs"])
+        lam = np.multiply(a, full[2], out=workspace["lam"])
+        lam += full[1]
         lam *= a
-        lam += c[0]
-        lam /= scale
+        lam += full[0]
+        lam /= np.array(scale)
         return lam
 
     @property

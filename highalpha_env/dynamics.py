@@ -432,10 +432,9 @@ class Stepper:
             # them) so that a big batch does not fault in fresh pages every step; this makes a
             # Stepper unsafe to share between threads
             self._scratch = _rk4_scratch(self.dyn, N)
-        lam = self._rk4(x, u0, u1, self.dt, out[:, :n], self._scratch, stiffness=True)
+        lam, worst = self._rk4(x, u0, u1, self.dt, out[:, :n], self._scratch, stiffness=True, s0=z[:, :n + 2])
         out[:, n:] = u1
         self.last_substeps = 1
-        worst = float(lam.max(initial=0.0))
         if worst * self.dt > self.LAMBDA_DT:
             lam_row = lam.max(axis=0)
             rows = np.flatnonzero(lam_row * self.dt > self.LAMBDA_DT)
@@ -462,10 +461,11 @@ class Stepper:
             xs, nxt = nxt, xs
         out[rows, :n] = xs
 
-    def _check_stiffness(self, lam, x, h):
+    def _check_stiffness(self, lam, x, h, worst=None):
         """Raise :class:`StiffnessError` (before anything else is evaluated) if a row would need more
-        than :attr:`MAX_SUBSTEPS` sub-steps of ``h`` s for its lag rows' eigenvalue bound ``lam`` (L, N)."""
-        worst = float(lam.max(initial=0.0))
+        than :attr:`MAX_SUBSTEPS` sub-steps of ``h`` s for its lag rows' eigenvalue bound ``lam`` (L, N)
+        (``worst``: its maximum, if at hand)."""
+        worst = float(lam.max(initial=0.0)) if worst is None else worst
         if worst * h > self.LAMBDA_DT * self.MAX_SUBSTEPS:
             i = int(np.argmax(lam.max(axis=0)))
             m = math.ceil(worst * h / self.LAMBDA_DT)
@@ -475,37 +475,48 @@ class Stepper:
                 f"{math.degrees(x[i, 0]):.2f} deg, lag states {x[i, self.dyn._lag_cols].tolist()} lie far from "
                 f"the static curve (the bound allows |lambda| dt <= {self.LAMBDA_DT * self.MAX_SUBSTEPS:g})")
 
-    def _rk4(self, x, u0, u1, h, out_x, scratch, stiffness=False):
+    def _rk4(self, x, u0, u1, h, out_x, scratch, stiffness=False, s0=None):
         """One classical RK4 step of ``h`` s from ``x`` (N, n), input ramp u0 → u1, into ``out_x``.
 
-        With ``stiffness``, returns the lag rows' eigenvalue bound (L, N), 1/s, at ``x``.
+        With ``stiffness``, returns the lag rows' eigenvalue bound (L, N), 1/s, at ``x`` and its
+        maximum. ``s0``: ``[x | u0]`` as one (N, n + 2) array, if the caller has it (then the
+        first stage point is not copied).
         """
         dyn, n = self.dyn, self._n
         S, K, tmp, ws = scratch
-        S[0, :, :n], S[0, :, n:], S[3, :, n:] = x, u0, u1
+        if s0 is None:
+            S[0, :, :n], S[0, :, n:] = x, u0
+            s0 = S[0]
+        S[3, :, n:] = u1
         um = np.add(u0, u1, out=S[1, :, n:])
-        um *= 0.5
+        um *= _HALF
         S[2, :, n:] = um
         cols = dyn._lag_cols
-        offsets = (0.5 * h, 0.5 * h, h)  # stage i + 1 at x + offset_i k_i
-        lam = None
+        half, full, sixth = (np.array(v) for v in (0.5 * h, h, h / 6.0))  # 0-d: see NonlinearLagSet._fusion
+        offsets = (half, half, full)  # stage i + 1 at x + offset_i k_i
+        lam = worst = None
+        mul, add = np.multiply, np.add
         for i in range(4):
-            s, k = S[i], K[i]
+            s, k = (s0 if i == 0 else S[i]), K[i]
             np.matmul(s, self._ABt, out=k)  # the linear rows; the nonlinear lags' rows are replaced:
             # (each stage's sideslip is checked before it is evaluated, in _nonlinear_rates)
             dC = dyn._nonlinear_rates(s[:, 0], s[:, cols], k, return_dC=stiffness and i == 0, x=s, ws=ws)
             if stiffness and i == 0:
-                lam = dyn._nl_stacked.stiffness_bound(dC, dyn._hat)
-                self._check_stiffness(lam, x, h)
+                lam = dyn._nl_stacked.stiffness_bound(dC, dyn._hat, workspace=ws)
+                worst = float(np.maximum.reduce(lam, axis=None, initial=0.0))
+                self._check_stiffness(lam, x, h, worst)
             if i < 3:
-                np.add(x, np.multiply(k, offsets[i], out=tmp), out=S[i + 1, :, :n])
-        acc = np.add(K[1], K[2], out=tmp)  # x1 = x + (h/6)(k1 + 2 k2 + 2 k3 + k4)
-        acc *= 2.0
+                add(x, mul(k, offsets[i], out=tmp), out=S[i + 1, :, :n])
+        acc = add(K[1], K[2], out=tmp)  # x1 = x + (h/6)(k1 + 2 k2 + 2 k3 + k4)
+        acc *= _TWO
         acc += K[0]
         acc += K[3]
-        acc *= h / 6.0
-        np.add(x, acc, out=out_x)
-        return lam
+        acc *= sixth
+        add(x, acc, out=out_x)
+        return (lam, worst) if stiffness else None
+
+
+_HALF, _TWO = np.array(0.5), np.array(2.0)
 
 
 def _rk4_scratch(dyn, N):
