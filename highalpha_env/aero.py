@@ -538,7 +538,7 @@ class NonlinearLagSet:
         return ws
 
     def rates_into(self, beta, cd, out, scale: float = 1.0, abs_beta=None, abs_max=None, return_dC: bool = False,
-                   workspace=None):
+                   workspace=None, corr_out=None):
         """dC_d/dt̂ / ``scale`` of every lag into ``out[:, j]``; returns C_att's nonlinear part per lag.
 
         Parameters
@@ -564,6 +564,9 @@ class NonlinearLagSet:
             Buffers from :meth:`_workspace` for ``len(beta)`` rows, owned by the caller (the
             :class:`~highalpha_env.dynamics.Stepper`): the returned arrays are then views into
             it, valid until its next use. Default: fresh buffers, nothing shared.
+        corr_out : list, optional
+            Per lag, an (N,) array (or None) to hold its C_att correction (the returned arrays are
+            then these).
 
         Returns
         -------
@@ -573,7 +576,7 @@ class NonlinearLagSet:
         """
         a = np.abs(beta) if abs_beta is None else abs_beta
         if self._fused is not None:
-            corr, dC = self._rates_fused(beta, a, cd, out, scale, abs_max, workspace)
+            corr, dC = self._rates_fused(beta, a, cd, out, scale, abs_max, workspace, corr_out)
             return (corr, dC) if return_dC else corr
         bb = beta * beta
         corr = [None] * len(self.lags)
@@ -590,7 +593,8 @@ class NonlinearLagSet:
                 _add_hysteresis(g, rj, dC, beta, a, t[0])
                 np.divide(rj, scale, out=out[:, j])
                 if g._fig7_att and g.att_beta != 0.0 and t[4] is not None:
-                    corr[j] = g._att_gain * t[4]
+                    corr[j] = (g._att_gain * t[4] if corr_out is None or corr_out[j] is None
+                               else np.multiply(t[4], g._att_gain, out=corr_out[j]))
         return (corr, dCs) if return_dC else corr
 
     def stiffness_bound(self, dC, scale: float = 1.0, workspace=None) -> np.ndarray:
@@ -642,7 +646,7 @@ class NonlinearLagSet:
             self._stiff_c = cached
         return cached
 
-    def _rates_fused(self, beta, a, cd, out, scale, amax=None, ws=None):
+    def _rates_fused(self, beta, a, cd, out, scale, amax=None, ws=None, corr_out=None):
         """:meth:`rates_into` in few NumPy calls on the buffers ``ws`` (:meth:`_workspace`; None: fresh
         ones), with every element computed by the same operations in the same order as
         :meth:`NonlinearLag.evaluate` (so the same numbers, bit for bit).
@@ -757,7 +761,8 @@ class NonlinearLagSet:
         corr = [None] * L
         if q is not None:
             for j, gain in f["att"]:
-                corr[j] = mul(q, gain, out=ws["corr"][j])
+                dst = ws["corr"][j] if corr_out is None or corr_out[j] is None else corr_out[j]
+                corr[j] = mul(q, gain, out=dst)
         return corr, dC
 
     @staticmethod

@@ -402,6 +402,18 @@ class Stepper:
             self._M = M
         else:
             self._ABt = np.concatenate((dyn._A_rhs.T, dyn.B.T))  # [x | u] @ _ABt: the linear part of the rhs
+            # Each stage point carries, after [x | u], the terms of the rigid-body rows that are not
+            # linear in the state: per lag with one, C_att's Fig. 7 correction (into ẋ through the
+            # lag's row of G), then sin φ − φ and r (cos φ − 1) (the kinematics, _add_kinematics,
+            # times (g/V) cos α0 into β̇ and tan α0 into φ̇). One product of the stage point with
+            # _M_rigid then gives the four rigid-body rates: the same sums as rhs, in another order.
+            self._att = ([j for j, g in enumerate(dyn._nl) if g._fig7_att and g.att_beta != 0.0]
+                         if dyn._G is not None else [])
+            rows = [self._ABt[:, :4]] + [dyn._G[j, None, :4] for j in self._att]
+            kin = np.zeros((2, 4))
+            kin[0, 0], kin[1, 3] = dyn._kin_gravity, dyn._kin_tan
+            self._M_rigid = np.concatenate(rows + [kin])  # (n + 2 + F, 4)
+            self._n_feat = len(self._att) + 2
             self._scratch = None  # (S, K, tmp) of the last batch size, reused (see _advance)
             self.last_substeps = 1  # sub-steps the last step needed on its stiffest rows (1: none)
 
@@ -431,8 +443,8 @@ class Stepper:
             # column-major views (see above), kept between calls (nothing returned refers to
             # them) so that a big batch does not fault in fresh pages every step; this makes a
             # Stepper unsafe to share between threads
-            self._scratch = _rk4_scratch(self.dyn, N)
-        lam, worst = self._rk4(x, u0, u1, self.dt, out[:, :n], self._scratch, stiffness=True, s0=z[:, :n + 2])
+            self._scratch = _rk4_scratch(self, N)
+        lam, worst = self._rk4(x, u0, u1, self.dt, out[:, :n], self._scratch, stiffness=True)
         out[:, n:] = u1
         self.last_substeps = 1
         if worst * self.dt > self.LAMBDA_DT:
@@ -451,7 +463,7 @@ class Stepper:
         """Rows ``rows`` of ``out`` from ``zr = z[rows]`` by ``m`` RK4 sub-steps along the input ramp."""
         n, h = self._n, self.dt / m
         x, u0, u1 = zr[:, :n], zr[:, n:n + 2], zr[:, n + 2:]
-        scratch = _rk4_scratch(self.dyn, len(zr))
+        scratch = _rk4_scratch(self, len(zr))
         xs = np.array(x)
         nxt = np.empty_like(xs)
         for k in range(m):  # the input ramp u0 → u1 over dt, sub-step k over [k/m, (k + 1)/m]
@@ -475,32 +487,58 @@ class Stepper:
                 f"{math.degrees(x[i, 0]):.2f} deg, lag states {x[i, self.dyn._lag_cols].tolist()} lie far from "
                 f"the static curve (the bound allows |lambda| dt <= {self.LAMBDA_DT * self.MAX_SUBSTEPS:g})")
 
-    def _rk4(self, x, u0, u1, h, out_x, scratch, stiffness=False, s0=None):
+    def _stage(self, s, k, ws, return_dC):
+        """The right-hand side at the stage point ``s`` = [x | u | ·] (N, n + 2 + F) into ``k`` (N, n):
+        the lag rows (eq. 6), then the terms after [x | u] (see __init__) into ``s`` and the rigid
+        rows as one product. Returns ΔC (L, N) with ``return_dC``. The stage's sideslip is checked
+        before anything is evaluated."""
+        dyn, n = self.dyn, self._n
+        beta = s[:, 0]
+        ab = np.abs(beta, out=ws["abs"])
+        amax = float(np.maximum.reduce(ab, initial=0.0))
+        if amax > dyn._beta_max:
+            dyn._check_beta(beta)
+        feat = n + 2
+        corr_out = [None] * len(dyn._nl)
+        for c, j in enumerate(self._att):
+            corr_out[j] = s[:, feat + c]
+        cols = dyn._lag_cols
+        out = dyn._nl_stacked.rates_into(beta, s[:, cols], k[:, cols], dyn._hat, abs_beta=ab, abs_max=amax,
+                                         return_dC=return_dC, workspace=ws, corr_out=corr_out)
+        corr = out[0] if return_dC else out
+        for c, j in enumerate(self._att):
+            if corr[j] is None:  # no |β| of the batch past ψ₁: the correction is 0
+                s[:, feat + c] = 0.0
+        phi, sn, cs = s[:, 3], s[:, feat + len(self._att)], s[:, feat + len(self._att) + 1]
+        np.sin(phi, out=sn)
+        sn -= phi
+        np.cos(phi, out=cs)
+        cs -= _ONE
+        cs *= s[:, 2]
+        np.matmul(s, self._M_rigid, out=k[:, :4])
+        return out[1] if return_dC else None
+
+    def _rk4(self, x, u0, u1, h, out_x, scratch, stiffness=False):
         """One classical RK4 step of ``h`` s from ``x`` (N, n), input ramp u0 → u1, into ``out_x``.
 
         With ``stiffness``, returns the lag rows' eigenvalue bound (L, N), 1/s, at ``x`` and its
-        maximum. ``s0``: ``[x | u0]`` as one (N, n + 2) array, if the caller has it (then the
-        first stage point is not copied).
+        maximum.
         """
-        dyn, n = self.dyn, self._n
+        n = self._n
+        dyn = self.dyn
         S, K, tmp, ws = scratch
-        if s0 is None:
-            S[0, :, :n], S[0, :, n:] = x, u0
-            s0 = S[0]
-        S[3, :, n:] = u1
-        um = np.add(u0, u1, out=S[1, :, n:])
+        S[0, :, :n], S[0, :, n:n + 2] = x, u0
+        S[3, :, n:n + 2] = u1
+        um = np.add(u0, u1, out=S[1, :, n:n + 2])
         um *= _HALF
-        S[2, :, n:] = um
-        cols = dyn._lag_cols
+        S[2, :, n:n + 2] = um
         half, full, sixth = (np.array(v) for v in (0.5 * h, h, h / 6.0))  # 0-d: see NonlinearLagSet._fusion
         offsets = (half, half, full)  # stage i + 1 at x + offset_i k_i
         lam = worst = None
         mul, add = np.multiply, np.add
         for i in range(4):
-            s, k = (s0 if i == 0 else S[i]), K[i]
-            np.matmul(s, self._ABt, out=k)  # the linear rows; the nonlinear lags' rows are replaced:
-            # (each stage's sideslip is checked before it is evaluated, in _nonlinear_rates)
-            dC = dyn._nonlinear_rates(s[:, 0], s[:, cols], k, return_dC=stiffness and i == 0, x=s, ws=ws)
+            s, k = S[i], K[i]
+            dC = self._stage(s, k, ws, stiffness and i == 0)
             if stiffness and i == 0:
                 lam = dyn._nl_stacked.stiffness_bound(dC, dyn._hat, workspace=ws)
                 worst = float(np.maximum.reduce(lam, axis=None, initial=0.0))
@@ -516,12 +554,12 @@ class Stepper:
         return (lam, worst) if stiffness else None
 
 
-_HALF, _TWO = np.array(0.5), np.array(2.0)
+_HALF, _TWO, _ONE = np.array(0.5), np.array(2.0), np.array(1.0)
 
 
-def _rk4_scratch(dyn, N):
-    """Column-major stage points (4, N, n + 2), stage derivatives (4, N, n), a temporary (N, n) and the
+def _rk4_scratch(stepper, N):
+    """Column-major stage points (4, N, n + 2 + F), stage derivatives (4, N, n), a temporary (N, n) and the
     right-hand side's buffers (:meth:`LateralDynamics._workspace`) for ``N`` rows."""
-    n = dyn.n
-    return (np.empty((4, n + 2, N)).transpose(0, 2, 1), np.empty((4, n, N)).transpose(0, 2, 1),
+    n, dyn = stepper._n, stepper.dyn
+    return (np.empty((4, n + 2 + stepper._n_feat, N)).transpose(0, 2, 1), np.empty((4, n, N)).transpose(0, 2, 1),
             np.empty((n, N)).T, dyn._workspace(N))
