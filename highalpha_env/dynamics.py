@@ -404,15 +404,18 @@ class Stepper:
             self._ABt = np.concatenate((dyn._A_rhs.T, dyn.B.T))  # [x | u] @ _ABt: the linear part of the rhs
             # Each stage point carries, after [x | u], the terms of the rigid-body rows that are not
             # linear in the state: per lag with one, C_att's Fig. 7 correction (into ẋ through the
-            # lag's row of G), then sin φ − φ and r (cos φ − 1) (the kinematics, _add_kinematics,
-            # times (g/V) cos α0 into β̇ and tan α0 into φ̇). One product of the stage point with
-            # _M_rigid then gives the four rigid-body rates: the same sums as rhs, in another order.
+            # lag's row of G), then sin(φ)/2 and r cos φ: the kinematics of _add_kinematics, whole,
+            # i.e. (g/V) cos α0 sin φ in β̇ and tan α0 r cos φ in φ̇ in place of A's linear terms
+            # (g/V) cos α0 φ and tan α0 r, which _M_rigid leaves out. One product of the stage point
+            # with _M_rigid then gives the four rigid-body rates: the sums of rhs, in another order.
             self._att = ([j for j, g in enumerate(dyn._nl) if g._fig7_att and g.att_beta != 0.0]
                          if dyn._G is not None else [])
             rows = [self._ABt[:, :4]] + [dyn._G[j, None, :4] for j in self._att]
             kin = np.zeros((2, 4))
-            kin[0, 0], kin[1, 3] = dyn._kin_gravity, dyn._kin_tan
-            self._M_rigid = np.concatenate(rows + [kin])  # (n + 2 + F, 4)
+            kin[0, 0], kin[1, 3] = 2.0 * dyn._kin_gravity, dyn._kin_tan
+            M = np.concatenate(rows + [kin])  # (n + 2 + F, 4)
+            M[3, 0] = M[2, 3] = 0.0  # A's (g/V) cos α0 φ and tan α0 r, replaced by the kinematics' terms
+            self._M_rigid = M
             self._n_feat = len(self._att) + 2
             self._scratch = None  # (S, K, tmp) of the last batch size, reused (see _advance)
             self.last_substeps = 1  # sub-steps the last step needed on its stiffest rows (1: none)
@@ -509,11 +512,23 @@ class Stepper:
         for c, j in enumerate(self._att):
             if corr[j] is None:  # no |β| of the batch past ψ₁: the correction is 0
                 s[:, feat + c] = 0.0
-        phi, sn, cs = s[:, 3], s[:, feat + len(self._att)], s[:, feat + len(self._att) + 1]
-        np.sin(phi, out=sn)
-        sn -= phi
-        np.cos(phi, out=cs)
-        cs -= _ONE
+        # sin φ and cos φ from one sine (the transcendental functions cost as much as a dozen
+        # arithmetic passes), of φ/2: with h = sin(φ/2), cos φ = 1 − 2h² and, where |φ| ≤ π so that
+        # cos(φ/2) = √(1 − h²), sin φ = 2h √(1 − h²); beyond (no flight banks past 180°) both directly
+        phi = s[:, 3]
+        sn, cs, h = s[:, feat + len(self._att)], s[:, feat + len(self._att) + 1], ws["t"]
+        np.multiply(phi, _HALF, out=h)
+        if np.maximum.reduce(np.abs(h, out=cs), initial=0.0) <= _HALF_PI:
+            np.sin(h, out=h)
+            np.multiply(h, h, out=cs)
+            np.subtract(_ONE, cs, out=sn)  # cos²(φ/2)
+            np.subtract(sn, cs, out=cs)  # cos φ
+            np.sqrt(sn, out=sn)
+            sn *= h  # sin(φ)/2: _M_rigid holds 2 (g/V) cos α0
+        else:
+            np.sin(phi, out=sn)
+            sn *= _HALF
+            np.cos(phi, out=cs)
         cs *= s[:, 2]
         np.matmul(s, self._M_rigid, out=k[:, :4])
         return out[1] if return_dC else None
@@ -554,7 +569,7 @@ class Stepper:
         return (lam, worst) if stiffness else None
 
 
-_HALF, _TWO, _ONE = np.array(0.5), np.array(2.0), np.array(1.0)
+_HALF, _TWO, _ONE, _HALF_PI = np.array(0.5), np.array(2.0), np.array(1.0), math.pi / 2
 
 
 def _rk4_scratch(stepper, N):
