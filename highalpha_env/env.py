@@ -298,6 +298,10 @@ class BatchedLatDir:
         self.envelope = bool(envelope)
         self._limits = _LIMITS if envelope else np.stack((valid, _REC4))  # (departure, recovery box)
         self._dep_col = self._limits[0][:, None]  # the same departure limits for the column-wise tests
+        self._lim_rows = None  # _dep_col and the recovery box over the rows of a batch (see _advance)
+        # actions to commands with one product when every input has the same scale (see _advance)
+        same = self._scale is not None and bool(np.all(self._scale == self._scale[0]))
+        self._scale0 = np.array(float(self._scale[0])) if same else None
         # options that add work to a step; each is None when off, so the step pays one test for it
         self.delay_s = _delays(delay_s)
         self._act_line = DelayLine(self.delay_s["actuation"], dt) if self.delay_s["actuation"] != 0 else None
@@ -567,6 +571,7 @@ class BatchedLatDir:
             raise ValueError(f"limits_rad = {lim.tolist()}: need 4 limits > 0 on (beta, p, r, phi), rad, rad/s")
         self._limits = np.stack((np.minimum(self._limits[0], lim), self._limits[1]))
         self._dep_col = self._limits[0][:, None]
+        self._lim_rows = None
 
     @property
     def box_entry_step(self) -> np.ndarray:
@@ -867,6 +872,9 @@ class BatchedLatDir:
                 np.multiply(a, self._scale, out=cmd)
             else:
                 cmd[:] = a @ self._a2c
+        elif self._scale0 is not None:  # one command scale (delta65): a cast copy and one product
+            cmd[...] = a
+            cmd *= self._scale0
         else:  # column by column: each a contiguous pass
             for j in range(2):
                 if j in self.input_indices:
@@ -927,8 +935,13 @@ class BatchedLatDir:
             rd[:, :4], rd[:, 4:] = z1[:, :4], z1[:, n:n + 2]
             ard = np.abs(rd)
             aT = ard.T  # (6, N), C-contiguous rows
-            dep = np.logical_or.reduce(aT[:4] > self._dep_col, axis=0)
-            outside = np.logical_or.reduce(aT[:3] > _REC_COL, axis=0)
+            lim = self._lim_rows
+            if lim is None or lim[0].shape[1] != N:  # the limits written out over the rows: comparing
+                # with a column would broadcast, several times slower than two arrays of one shape
+                lim = self._lim_rows = (np.repeat(self._dep_col, N, axis=1), np.repeat(_REC_COL, N, axis=1),
+                                        np.empty((4, N), dtype=bool))
+            dep = np.logical_or.reduce(np.greater(aT[:4], lim[0], out=lim[2]), axis=0)
+            outside = np.logical_or.reduce(np.greater(aT[:3], lim[1], out=lim[2][:3]), axis=0)
         reward = (ard * ard) @ self._neg_cost
         entry = np.minimum(entry0, k)  # a stay in the box began at its first sample
         np.putmask(entry, outside, np.inf)
