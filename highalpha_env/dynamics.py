@@ -380,9 +380,12 @@ class Stepper:
     work is done by :meth:`_advance` on one stacked array ``z = [x | u0 | u1]``. Linear:
     one matrix product ``z @ [Φᵀ; Γ₀ᵀ; Γ₁ᵀ]`` (extended by an identity block that carries u1
     along, so the caller gets ``[x1 | u1]``, the next step's ``[x | u0]``, from one call).
-    RK4: each stage is one product ``[x_s | u_s] @ [Aᵀ; Bᵀ]`` plus one evaluation of all
-    nonlinear lags at once (:class:`~highalpha_env.aero.NonlinearLagSet`). The results equal
-    the textbook formulas up to the order of floating-point sums (a few ulp).
+    RK4: each stage evaluates all nonlinear lags at once (:class:`~highalpha_env.aero.NonlinearLagSet`,
+    on buffers kept between steps), writes the rigid-body rows' nonlinear terms (C_att's Fig. 7
+    correction, sin φ and r cos φ) as extra columns of its stage point, and gets the four
+    rigid-body rates from one product ``[x_s | u_s | terms] @ M`` (:meth:`_stage`). The
+    results equal the textbook formulas up to the order of floating-point sums (a few ulp;
+    ``tests/test_nonlinear_step_reference.py`` compares them with a plain evaluation).
     """
 
     LAMBDA_DT = 1.0  # largest |λ| h of a lag row RK4 is used at (see the class docstring)
