@@ -162,6 +162,7 @@ class LateralDynamics:
         # all lags at once: the β-only factors of eq. (6) are shared (aero.NonlinearLagSet)
         self._nl_stacked = NonlinearLagSet(self._nl) if self._nl else None
         self._lag_cols = slice(4, 4 + len(self._nl))  # the states the nonlinear lags drive
+        self._ws_cache = None  # the right-hand side's buffers for the last batch size (_own_workspace)
         self._beta_max = aero.beta_max()
         self._kin_gravity, self._kin_tan = G0 / V * math.cos(a), math.tan(a)  # see _add_kinematics
         # The attached sideslip moments C_att(β) = C_β,att β + (Fig. 7's correction): the linear
@@ -237,6 +238,16 @@ class LateralDynamics:
         ws["G"] = np.empty((n_rows, self.n))
         return ws
 
+    def __getstate__(self):  # the buffers are scratch: not pickled (e.g. to a worker process)
+        return {**self.__dict__, "_ws_cache": None}
+
+    def _own_workspace(self, n_rows: int) -> dict:
+        """:meth:`_workspace` for ``n_rows`` rows, kept for the last batch size used."""
+        ws = getattr(self, "_ws_cache", None)  # (None also for an object built without __init__)
+        if ws is None or ws["abs"].shape[0] != n_rows:
+            ws = self._ws_cache = self._workspace(n_rows)
+        return ws
+
     def _nonlinear_rates(self, beta, cd, dx, return_dC=False, x=None, ws=None):
         """Into ``dx`` (N, n): the lag rows (eq. 6, 1/s), added C_att(β)'s nonlinear part and, with
         the states ``x`` (N, n), the nonlinear kinematics (:meth:`_add_kinematics`).
@@ -244,10 +255,11 @@ class LateralDynamics:
         ``beta`` (N,), ``cd`` (N, L) the lag states; ``dx`` holds the linear part x Aᵀ + u Bᵀ.
         Raises :class:`SideslipRangeError` first, evaluating nothing, if a β is outside the tables.
         ``ws``: buffers of :meth:`_workspace` owned by the caller (a returned ΔC is then one of
-        them); None: fresh ones.
+        them); None: this object's own for the batch size (kept between calls, so that :meth:`rhs`
+        does not allocate them each time: like :class:`Stepper`, not to be shared between threads).
         """
         if ws is None:
-            ws = self._workspace(len(beta))
+            ws = self._own_workspace(len(beta))
         ab = np.abs(beta, out=ws["abs"])
         amax = float(np.maximum.reduce(ab, initial=0.0))
         if amax > self._beta_max:
@@ -293,7 +305,7 @@ class LateralDynamics:
         the columns β̇, φ̇ in one call.
         """
         if ws is None:
-            ws = self._workspace(len(x))
+            ws = self._own_workspace(len(x))
         phi = x[:, 3]
         k = ws["kin"]
         np.sin(phi, out=k[0])
