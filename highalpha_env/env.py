@@ -81,6 +81,7 @@ _LIMITS = np.stack((_DEP, _REC4))
 # pass over one contiguous column once N is large. 16: where the two cost the same here.
 _WIDE = 16
 _REC_COL = _REC[:, None]
+_PENALTY = np.array(REWARD["departure_penalty"])
 #: ``envelope=False``: a numerical guard (rad, rad/s) on every rigid-body state, two orders of
 #: magnitude beyond any controllable region of the aircraft (|β| < 100 rad even for the
 #: derivative model at α0 = 40°), there only so that diverging rows stop before they overflow.
@@ -956,7 +957,7 @@ class BatchedLatDir:
             reward[ridx] = 0.0
         self._any_done = any_dep = any_done0 or np.count_nonzero(dep) > 0
         if any_dep:
-            reward -= REWARD["departure_penalty"] * (dep & ~frozen)
+            np.subtract(reward, _PENALTY, out=reward, where=dep & ~frozen)  # (no bool-to-float product)
             dep = dep | frozen
         success = entry <= k - self._hold  # held for _hold samples (inf: outside)
         if any_dep:
