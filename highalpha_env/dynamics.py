@@ -457,7 +457,7 @@ class Stepper:
         n, N = self._n, len(z)
         x, u0, u1 = z[:, :n], z[:, n:n + 2], z[:, n + 2:]
         if self._scratch is None or self._scratch[2].shape[0] != N:
-            # stage points S[i] = [x_s | u_s], stage derivatives K[i] = k_i, a temporary:
+            # the stage point [x_s | u_s | terms], stage derivatives K[i] = k_i, a temporary:
             # column-major views (see above), kept between calls (nothing returned refers to
             # them) so that a big batch does not fault in fresh pages every step; this makes a
             # Stepper unsafe to share between threads
@@ -556,25 +556,26 @@ class Stepper:
         """
         n = self._n
         dyn = self.dyn
-        S, K, tmp, ws = scratch
-        S[0, :, :n], S[0, :, n:n + 2] = x, u0
-        S[3, :, n:n + 2] = u1
-        um = np.add(u0, u1, out=S[1, :, n:n + 2])
-        um *= _HALF
-        S[2, :, n:n + 2] = um
+        s, K, tmp, ws = scratch  # one stage point, rewritten stage by stage (a small working set)
+        s[:, :n], s[:, n:n + 2] = x, u0
         half, full, sixth = (np.array(v) for v in (0.5 * h, h, h / 6.0))  # 0-d: see NonlinearLagSet._fusion
         offsets = (half, half, full)  # stage i + 1 at x + offset_i k_i
         lam = worst = None
         mul, add = np.multiply, np.add
         for i in range(4):
-            s, k = S[i], K[i]
+            k = K[i]
             dC = self._stage(s, k, ws, stiffness and i == 0)
             if stiffness and i == 0:
                 lam = dyn._nl_stacked.stiffness_bound(dC, dyn._hat, workspace=ws)
                 worst = float(np.maximum.reduce(lam, axis=None, initial=0.0))
                 self._check_stiffness(lam, x, h, worst)
             if i < 3:
-                add(x, mul(k, offsets[i], out=tmp), out=S[i + 1, :, :n])
+                add(x, mul(k, offsets[i], out=tmp), out=s[:, :n])
+                if i == 0:  # stages 2 and 3 at the ramp's middle, stage 4 at its end
+                    um = add(u0, u1, out=s[:, n:n + 2])
+                    um *= _HALF
+                elif i == 2:
+                    s[:, n:n + 2] = u1
         acc = add(K[1], K[2], out=tmp)  # x1 = x + (h/6)(k1 + 2 k2 + 2 k3 + k4)
         acc *= _TWO
         acc += K[0]
@@ -588,8 +589,8 @@ _HALF, _TWO, _ONE, _HALF_PI = np.array(0.5), np.array(2.0), np.array(1.0), math.
 
 
 def _rk4_scratch(stepper, N):
-    """Column-major stage points (4, N, n + 2 + F), stage derivatives (4, N, n), a temporary (N, n) and the
+    """Column-major stage point (N, n + 2 + F), stage derivatives (4, N, n), a temporary (N, n) and the
     right-hand side's buffers (:meth:`LateralDynamics._workspace`) for ``N`` rows."""
     n, dyn = stepper._n, stepper.dyn
-    return (np.empty((4, n + 2 + stepper._n_feat, N)).transpose(0, 2, 1), np.empty((4, n, N)).transpose(0, 2, 1),
+    return (np.empty((n + 2 + stepper._n_feat, N)).T, np.empty((4, n, N)).transpose(0, 2, 1),
             np.empty((n, N)).T, dyn._workspace(N))
