@@ -25,8 +25,9 @@ single env's step is not what limits training); the ratios are reported.
 Fairness: every measurement runs with garbage collection off; the repetitions are
 interleaved — every runner once per round, the order rotated each round — so a slow phase of
 the (shared, noisy) machine hits all of them; figures are medians over ``--repeats`` rounds
-and each ratio is the median of the per-round ratios (measured side by side). Not a test: wall time depends on the
-machine and its load.
+and each ratio is the median of the per-round ratios (measured side by side; the vector
+ratios of every round are in the JSON too). Not a test: wall time depends on the machine and
+its load.
 """
 
 from __future__ import annotations
@@ -229,6 +230,7 @@ def main(argv=None):
             vec["models"][model] = {
                 "vector_ns_per_row_step": med[model + "_vector"],
                 "vector_ratio_to_cartpole_vector": ratio(t[model + "_vector"], t["cartpole_vector"]),
+                "vector_ratio_per_round": [x / y for x, y in zip(t[model + "_vector"], t["cartpole_vector"])],
                 "episode_ends_per_step": float(np.mean(ends[model + "_vector"])),
                 "sb3_ns_per_row_step": med[model + "_sb3"],
                 "sb3_ratio_to_cartpole_vector": ratio(t[model + "_sb3"], t["cartpole_vector"])}
