@@ -162,6 +162,7 @@ class LateralDynamics:
         # all lags at once: the β-only factors of eq. (6) are shared (aero.NonlinearLagSet)
         self._nl_stacked = NonlinearLagSet(self._nl) if self._nl else None
         self._lag_cols = slice(4, 4 + len(self._nl))  # the states the nonlinear lags drive
+        self._ws_cache = None  # the right-hand side's buffers for the last batch size (_own_workspace)
         self._beta_max = aero.beta_max()
         self._kin_gravity, self._kin_tan = G0 / V * math.cos(a), math.tan(a)  # see _add_kinematics
         # The attached sideslip moments C_att(β) = C_β,att β + (Fig. 7's correction): the linear
@@ -177,7 +178,9 @@ class LateralDynamics:
                 else:
                     G[j, 1:3] = Jinv[:, {"Cl": 0, "Cn": 1}[g.coefficient]] * kl
             self._G = G
-            self._G_cols = [np.flatnonzero(G[j]) for j in range(len(self._nl))]
+            # the nonzero columns of each row, as a slice where contiguous (a view, not a copy)
+            self._G_cols = [c if len(c) == 0 or c[-1] - c[0] != len(c) - 1 else slice(int(c[0]), int(c[-1]) + 1)
+                            for c in (np.flatnonzero(G[j]) for j in range(len(self._nl)))]
 
     # ------------------------------------------------------------------ linear views
     def state_space(self) -> StateSpace:
@@ -227,31 +230,57 @@ class LateralDynamics:
             self._nonlinear_rates(x[:, 0], x[:, cols], dx, x=x)
         return dx
 
-    def _nonlinear_rates(self, beta, cd, dx, return_dC=False, x=None):
+    def _workspace(self, n_rows: int) -> dict:
+        """Buffers for :meth:`_nonlinear_rates` on ``n_rows`` rows (the lag set's and the kinematics')."""
+        ws = self._nl_stacked._workspace(n_rows)
+        ws["kin"], ws["kin_gain"] = np.empty((2, n_rows)), np.empty((2, n_rows))
+        ws["kin_gain"][0] = self._kin_gravity  # row 1 is tan α0 r, set at each use
+        ws["G"] = np.empty((n_rows, self.n))
+        return ws
+
+    def __getstate__(self):  # the buffers are scratch: not pickled (e.g. to a worker process)
+        return {**self.__dict__, "_ws_cache": None}
+
+    def _own_workspace(self, n_rows: int) -> dict:
+        """:meth:`_workspace` for ``n_rows`` rows, kept for the last batch size used."""
+        ws = getattr(self, "_ws_cache", None)  # (None also for an object built without __init__)
+        if ws is None or ws["abs"].shape[0] != n_rows:
+            ws = self._ws_cache = self._workspace(n_rows)
+        return ws
+
+    def _nonlinear_rates(self, beta, cd, dx, return_dC=False, x=None, ws=None):
         """Into ``dx`` (N, n): the lag rows (eq. 6, 1/s), added C_att(β)'s nonlinear part and, with
         the states ``x`` (N, n), the nonlinear kinematics (:meth:`_add_kinematics`).
 
         ``beta`` (N,), ``cd`` (N, L) the lag states; ``dx`` holds the linear part x Aᵀ + u Bᵀ.
         Raises :class:`SideslipRangeError` first, evaluating nothing, if a β is outside the tables.
+        ``ws``: buffers of :meth:`_workspace` owned by the caller (a returned ΔC is then one of
+        them); None: this object's own for the batch size (kept between calls, so that :meth:`rhs`
+        does not allocate them each time: like :class:`Stepper`, not to be shared between threads).
         """
-        ab = np.abs(beta)
-        amax = float(ab.max(initial=0.0))
+        if ws is None:
+            ws = self._own_workspace(len(beta))
+        ab = np.abs(beta, out=ws["abs"])
+        amax = float(np.maximum.reduce(ab, initial=0.0))
         if amax > self._beta_max:
             self._check_beta(beta)
         corr = self._nl_stacked.rates_into(beta, cd, dx[:, self._lag_cols], self._hat, abs_beta=ab, abs_max=amax,
-                                           return_dC=return_dC)
+                                           return_dC=return_dC, workspace=ws)
         if return_dC:
             corr, dC = corr
         if self._G is not None:
+            t = ws["G"]
             for j, e in enumerate(corr):
                 if e is not None:
-                    for col in self._G_cols[j]:
-                        dx[:, col] += self._G[j, col] * e
+                    cols = self._G_cols[j]  # G e into its columns (one product, one sum per element)
+                    g = self._G[j, cols]
+                    tj = np.multiply(e[:, None], g, out=t[:, :len(g)])
+                    dx[:, cols] += tj
         if x is not None:
-            self._add_kinematics(x, dx)
+            self._add_kinematics(x, dx, ws)
         return dC if return_dC else dx
 
-    def _add_kinematics(self, x, dx):
+    def _add_kinematics(self, x, dx, ws=None):
         """Add to ``dx`` the large-bank kinematics the linear rows of A leave out (nonlinear model).
 
         Eq. (8) is the linearisation of two exact relations about wings-level flight. The gravity
@@ -270,10 +299,23 @@ class LateralDynamics:
         φ̇, the cos β and sin β factors of the gravity and wind-axis terms (second order in β
         beside the first-order terms kept), and the loss of vertical lift cos φ (the height and
         speed are held at their trim, as in the paper's decoupled model).
+
+        ``ws``: buffers of :meth:`_workspace` (None: fresh ones). The two terms are computed as
+        one (2, N) array, [sin φ − φ, cos φ − 1] times [(g/V) cos α0, tan α0 r], and added to
+        the columns β̇, φ̇ in one call.
         """
+        if ws is None:
+            ws = self._own_workspace(len(x))
         phi = x[:, 3]
-        dx[:, 0] += self._kin_gravity * (np.sin(phi) - phi)
-        dx[:, 3] += self._kin_tan * x[:, 2] * (np.cos(phi) - 1.0)
+        k = ws["kin"]
+        np.sin(phi, out=k[0])
+        np.cos(phi, out=k[1])
+        k[0] -= phi
+        k[1] -= 1.0
+        gain = ws["kin_gain"]
+        np.multiply(x[:, 2], self._kin_tan, out=gain[1])
+        k *= gain
+        dx[:, 0:4:3] += k.T
 
     def _check_beta(self, beta):
         """Raise :class:`SideslipRangeError` if a sideslip of the batch ``beta`` (N,) is outside the tables."""
@@ -350,9 +392,12 @@ class Stepper:
     work is done by :meth:`_advance` on one stacked array ``z = [x | u0 | u1]``. Linear:
     one matrix product ``z @ [Φᵀ; Γ₀ᵀ; Γ₁ᵀ]`` (extended by an identity block that carries u1
     along, so the caller gets ``[x1 | u1]``, the next step's ``[x | u0]``, from one call).
-    RK4: each stage is one product ``[x_s | u_s] @ [Aᵀ; Bᵀ]`` plus one evaluation of all
-    nonlinear lags at once (:class:`~highalpha_env.aero.NonlinearLagSet`). The results equal
-    the textbook formulas up to the order of floating-point sums (a few ulp).
+    RK4: each stage evaluates all nonlinear lags at once (:class:`~highalpha_env.aero.NonlinearLagSet`,
+    on buffers kept between steps), writes the rigid-body rows' nonlinear terms (C_att's Fig. 7
+    correction, sin φ and r cos φ) as extra columns of its stage point, and gets the four
+    rigid-body rates from one product ``[x_s | u_s | terms] @ M`` (:meth:`_stage`). The
+    results equal the textbook formulas up to the order of floating-point sums (a few ulp;
+    ``tests/test_nonlinear_step_reference.py`` compares them with a plain evaluation).
     """
 
     LAMBDA_DT = 1.0  # largest |λ| h of a lag row RK4 is used at (see the class docstring)
@@ -372,6 +417,21 @@ class Stepper:
             self._M = M
         else:
             self._ABt = np.concatenate((dyn._A_rhs.T, dyn.B.T))  # [x | u] @ _ABt: the linear part of the rhs
+            # Each stage point carries, after [x | u], the terms of the rigid-body rows that are not
+            # linear in the state: per lag with one, C_att's Fig. 7 correction (into ẋ through the
+            # lag's row of G), then sin(φ)/2 and r cos φ: the kinematics of _add_kinematics, whole,
+            # i.e. (g/V) cos α0 sin φ in β̇ and tan α0 r cos φ in φ̇ in place of A's linear terms
+            # (g/V) cos α0 φ and tan α0 r, which _M_rigid leaves out. One product of the stage point
+            # with _M_rigid then gives the four rigid-body rates: the sums of rhs, in another order.
+            self._att = ([j for j, g in enumerate(dyn._nl) if g._fig7_att and g.att_beta != 0.0]
+                         if dyn._G is not None else [])
+            rows = [self._ABt[:, :4]] + [dyn._G[j, None, :4] for j in self._att]
+            kin = np.zeros((2, 4))
+            kin[0, 0], kin[1, 3] = 2.0 * dyn._kin_gravity, dyn._kin_tan
+            M = np.concatenate(rows + [kin])  # (n + 2 + F, 4)
+            M[3, 0] = M[2, 3] = 0.0  # A's (g/V) cos α0 φ and tan α0 r, replaced by the kinematics' terms
+            self._M_rigid = M
+            self._n_feat = len(self._att) + 2
             self._scratch = None  # (S, K, tmp) of the last batch size, reused (see _advance)
             self.last_substeps = 1  # sub-steps the last step needed on its stiffest rows (1: none)
 
@@ -397,15 +457,14 @@ class Stepper:
         n, N = self._n, len(z)
         x, u0, u1 = z[:, :n], z[:, n:n + 2], z[:, n + 2:]
         if self._scratch is None or self._scratch[2].shape[0] != N:
-            # stage points S[i] = [x_s | u_s], stage derivatives K[i] = k_i, a temporary:
+            # the stage point [x_s | u_s | terms], stage derivatives K[i] = k_i, a temporary:
             # column-major views (see above), kept between calls (nothing returned refers to
             # them) so that a big batch does not fault in fresh pages every step; this makes a
             # Stepper unsafe to share between threads
-            self._scratch = _rk4_scratch(n, N)
-        lam = self._rk4(x, u0, u1, self.dt, out[:, :n], self._scratch, stiffness=True)
+            self._scratch = _rk4_scratch(self, N)
+        lam, worst = self._rk4(x, u0, u1, self.dt, out[:, :n], self._scratch, stiffness=True)
         out[:, n:] = u1
         self.last_substeps = 1
-        worst = float(lam.max(initial=0.0))
         if worst * self.dt > self.LAMBDA_DT:
             lam_row = lam.max(axis=0)
             rows = np.flatnonzero(lam_row * self.dt > self.LAMBDA_DT)
@@ -422,7 +481,7 @@ class Stepper:
         """Rows ``rows`` of ``out`` from ``zr = z[rows]`` by ``m`` RK4 sub-steps along the input ramp."""
         n, h = self._n, self.dt / m
         x, u0, u1 = zr[:, :n], zr[:, n:n + 2], zr[:, n + 2:]
-        scratch = _rk4_scratch(n, len(zr))
+        scratch = _rk4_scratch(self, len(zr))
         xs = np.array(x)
         nxt = np.empty_like(xs)
         for k in range(m):  # the input ramp u0 → u1 over dt, sub-step k over [k/m, (k + 1)/m]
@@ -432,10 +491,11 @@ class Stepper:
             xs, nxt = nxt, xs
         out[rows, :n] = xs
 
-    def _check_stiffness(self, lam, x, h):
+    def _check_stiffness(self, lam, x, h, worst=None):
         """Raise :class:`StiffnessError` (before anything else is evaluated) if a row would need more
-        than :attr:`MAX_SUBSTEPS` sub-steps of ``h`` s for its lag rows' eigenvalue bound ``lam`` (L, N)."""
-        worst = float(lam.max(initial=0.0))
+        than :attr:`MAX_SUBSTEPS` sub-steps of ``h`` s for its lag rows' eigenvalue bound ``lam`` (L, N)
+        (``worst``: its maximum, if at hand)."""
+        worst = float(lam.max(initial=0.0)) if worst is None else worst
         if worst * h > self.LAMBDA_DT * self.MAX_SUBSTEPS:
             i = int(np.argmax(lam.max(axis=0)))
             m = math.ceil(worst * h / self.LAMBDA_DT)
@@ -445,40 +505,92 @@ class Stepper:
                 f"{math.degrees(x[i, 0]):.2f} deg, lag states {x[i, self.dyn._lag_cols].tolist()} lie far from "
                 f"the static curve (the bound allows |lambda| dt <= {self.LAMBDA_DT * self.MAX_SUBSTEPS:g})")
 
+    def _stage(self, s, k, ws, return_dC):
+        """The right-hand side at the stage point ``s`` = [x | u | ·] (N, n + 2 + F) into ``k`` (N, n):
+        the lag rows (eq. 6), then the terms after [x | u] (see __init__) into ``s`` and the rigid
+        rows as one product. Returns ΔC (L, N) with ``return_dC``. The stage's sideslip is checked
+        before anything is evaluated."""
+        dyn, n = self.dyn, self._n
+        beta = s[:, 0]
+        ab = np.abs(beta, out=ws["abs"])
+        amax = float(np.maximum.reduce(ab, initial=0.0))
+        if amax > dyn._beta_max:
+            dyn._check_beta(beta)
+        feat = n + 2
+        corr_out = [None] * len(dyn._nl)
+        for c, j in enumerate(self._att):
+            corr_out[j] = s[:, feat + c]
+        cols = dyn._lag_cols
+        out = dyn._nl_stacked.rates_into(beta, s[:, cols], k[:, cols], dyn._hat, abs_beta=ab, abs_max=amax,
+                                         return_dC=return_dC, workspace=ws, corr_out=corr_out)
+        corr = out[0] if return_dC else out
+        for c, j in enumerate(self._att):
+            if corr[j] is None:  # no |β| of the batch past ψ₁: the correction is 0
+                s[:, feat + c] = 0.0
+        # sin φ and cos φ from one sine (the transcendental functions cost as much as a dozen
+        # arithmetic passes), of φ/2: with h = sin(φ/2), cos φ = 1 − 2h² and, where |φ| ≤ π so that
+        # cos(φ/2) = √(1 − h²), sin φ = 2h √(1 − h²); beyond (no flight banks past 180°) both directly
+        phi = s[:, 3]
+        sn, cs, h = s[:, feat + len(self._att)], s[:, feat + len(self._att) + 1], ws["t"]
+        np.multiply(phi, _HALF, out=h)
+        if np.maximum.reduce(np.abs(h, out=cs), initial=0.0) <= _HALF_PI:
+            np.sin(h, out=h)
+            np.multiply(h, h, out=cs)
+            np.subtract(_ONE, cs, out=sn)  # cos²(φ/2)
+            np.subtract(sn, cs, out=cs)  # cos φ
+            np.sqrt(sn, out=sn)
+            sn *= h  # sin(φ)/2: _M_rigid holds 2 (g/V) cos α0
+        else:
+            np.sin(phi, out=sn)
+            sn *= _HALF
+            np.cos(phi, out=cs)
+        cs *= s[:, 2]
+        np.matmul(s, self._M_rigid, out=k[:, :4])
+        return out[1] if return_dC else None
+
     def _rk4(self, x, u0, u1, h, out_x, scratch, stiffness=False):
         """One classical RK4 step of ``h`` s from ``x`` (N, n), input ramp u0 → u1, into ``out_x``.
 
-        With ``stiffness``, returns the lag rows' eigenvalue bound (L, N), 1/s, at ``x``.
+        With ``stiffness``, returns the lag rows' eigenvalue bound (L, N), 1/s, at ``x`` and its
+        maximum.
         """
-        dyn, n = self.dyn, self._n
-        S, K, tmp = scratch
-        S[0, :, :n], S[0, :, n:], S[3, :, n:] = x, u0, u1
-        um = np.add(u0, u1, out=S[1, :, n:])
-        um *= 0.5
-        S[2, :, n:] = um
-        cols = dyn._lag_cols
-        offsets = (0.5 * h, 0.5 * h, h)  # stage i + 1 at x + offset_i k_i
-        lam = None
+        n = self._n
+        dyn = self.dyn
+        s, K, tmp, ws = scratch  # one stage point, rewritten stage by stage (a small working set)
+        s[:, :n], s[:, n:n + 2] = x, u0
+        half, full, sixth = (np.array(v) for v in (0.5 * h, h, h / 6.0))  # 0-d: see NonlinearLagSet._fusion
+        offsets = (half, half, full)  # stage i + 1 at x + offset_i k_i
+        lam = worst = None
+        mul, add = np.multiply, np.add
         for i in range(4):
-            s, k = S[i], K[i]
-            np.matmul(s, self._ABt, out=k)  # the linear rows; the nonlinear lags' rows are replaced:
-            # (each stage's sideslip is checked before it is evaluated, in _nonlinear_rates)
-            dC = dyn._nonlinear_rates(s[:, 0], s[:, cols], k, return_dC=stiffness and i == 0, x=s)
+            k = K[i]
+            dC = self._stage(s, k, ws, stiffness and i == 0)
             if stiffness and i == 0:
-                lam = dyn._nl_stacked.stiffness_bound(dC, dyn._hat)
-                self._check_stiffness(lam, x, h)
+                lam = dyn._nl_stacked.stiffness_bound(dC, dyn._hat, workspace=ws)
+                worst = float(np.maximum.reduce(lam, axis=None, initial=0.0))
+                self._check_stiffness(lam, x, h, worst)
             if i < 3:
-                np.add(x, np.multiply(k, offsets[i], out=tmp), out=S[i + 1, :, :n])
-        acc = np.add(K[1], K[2], out=tmp)  # x1 = x + (h/6)(k1 + 2 k2 + 2 k3 + k4)
-        acc *= 2.0
+                add(x, mul(k, offsets[i], out=tmp), out=s[:, :n])
+                if i == 0:  # stages 2 and 3 at the ramp's middle, stage 4 at its end
+                    um = add(u0, u1, out=s[:, n:n + 2])
+                    um *= _HALF
+                elif i == 2:
+                    s[:, n:n + 2] = u1
+        acc = add(K[1], K[2], out=tmp)  # x1 = x + (h/6)(k1 + 2 k2 + 2 k3 + k4)
+        acc *= _TWO
         acc += K[0]
         acc += K[3]
-        acc *= h / 6.0
-        np.add(x, acc, out=out_x)
-        return lam
+        acc *= sixth
+        add(x, acc, out=out_x)
+        return (lam, worst) if stiffness else None
 
 
-def _rk4_scratch(n, N):
-    """Column-major stage points (4, N, n + 2), stage derivatives (4, N, n) and a temporary (N, n)."""
-    return (np.empty((4, n + 2, N)).transpose(0, 2, 1), np.empty((4, n, N)).transpose(0, 2, 1),
-            np.empty((n, N)).T)
+_HALF, _TWO, _ONE, _HALF_PI = np.array(0.5), np.array(2.0), np.array(1.0), math.pi / 2
+
+
+def _rk4_scratch(stepper, N):
+    """Column-major stage point (N, n + 2 + F), stage derivatives (4, N, n), a temporary (N, n) and the
+    right-hand side's buffers (:meth:`LateralDynamics._workspace`) for ``N`` rows."""
+    n, dyn = stepper._n, stepper.dyn
+    return (np.empty((n + 2 + stepper._n_feat, N)).T, np.empty((4, n, N)).transpose(0, 2, 1),
+            np.empty((n, N)).T, dyn._workspace(N))
