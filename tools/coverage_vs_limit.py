@@ -63,7 +63,8 @@ def policy_record(name: str, model: str, alpha: float) -> dict:
 
     z = pretrained_path(name, model, alpha)
     meta = json.loads(z.with_suffix(".json").read_text()) if z.with_suffix(".json").is_file() else {}
-    return {"path": str(z), "steps": meta.get("steps"), "seed": meta.get("seed"),
+    root = Path(__file__).resolve().parents[1]  # relative to the checkout: the JSON is committed
+    return {"path": str(z.relative_to(root)) if z.is_relative_to(root) else str(z), "steps": meta.get("steps"), "seed": meta.get("seed"),
             "sha256": hashlib.sha256(z.read_bytes()).hexdigest()[:16]}
 
 
