@@ -108,6 +108,21 @@ def task_ceiling_or_error(dyn, sl, x_test):
     return ceiling, (poly, start)
 
 
+def ceiling_line(ceiling: dict, test_n: int) -> str:
+    """The log line of the ceiling record (:func:`task_ceiling_or_error`): what it covers, and what
+    it does not compute said as such rather than printed as NaN."""
+    if "error" in ceiling:
+        return f"ceiling: not computed ({ceiling['error']})"
+    if "starts_solved" in ceiling:  # the nonlinear plant's: optimal control per test start, no lattice
+        return (f"ceiling (nonlinear, {ceiling['constraints']}, T = {ceiling['T_s']:g} s + hold): "
+                f"{ceiling['recoverable_fraction_start']:.3f} of the first {ceiling['starts_solved']} of the "
+                f"{test_n} test starts (the others not solved; the lattice is not computed on this plant)")
+    c = ceiling.get("constraints")
+    name = c.get("name", "?") if isinstance(c, dict) else c
+    return (f"ceiling (recoverable, {name}, {ceiling['horizon_s']:g} s): {ceiling['recoverable_fraction_task']:.3f} "
+            f"of the lattice, {ceiling['recoverable_fraction_start']:.3f} of the test set")
+
+
 def against_ceiling(rec, sl, att, success) -> dict:
     """A controller against the ceiling: attracted / recoverable on the lattice ``sl``, its
     success rate over the recoverable test starts (NaN without a ceiling or recoverable points),
@@ -234,9 +249,7 @@ def evaluate(alpha=40.0, model="unsteady", controllers=DEFAULT_CONTROLLERS.split
         f"[{time.perf_counter() - t0:.1f} s]")
     t0 = time.perf_counter()
     ceiling, rec = task_ceiling_or_error(core.dyn, sl, x_test)
-    log(f"ceiling (recoverable, envelope, 30 s): {ceiling.get('recoverable_fraction_task', math.nan):.3f} of the "
-        f"lattice, {ceiling.get('recoverable_fraction_start', math.nan):.3f} of the test set "
-        f"[{time.perf_counter() - t0:.1f} s]")
+    log(f"{ceiling_line(ceiling, len(x_test))} [{time.perf_counter() - t0:.1f} s]")
     out = {"alpha": float(alpha), "model": model, "inputs": core.inputs.split(","), "slice": list(sl.names),
            "bounds": sl.bounds_json(), "grid": sl.grid, "rate_limits": True,
            "controllable_fraction": float(ctrl.mean()), "test_set": test_set_json(test_n, test_seed),

@@ -99,3 +99,21 @@ def test_cached_ceiling_only_for_its_own_test_starts(ac, tmp_path):
     other = sample_initial_states(np.random.default_rng(8), 5, dyn.state_names)
     c, start = cached_ceiling(dyn, other, results_dir=tmp_path)
     assert start is None and "another set" in c["error"]
+
+
+def test_eval_log_says_what_the_nonlinear_ceiling_does_not_cover(ac, tmp_path):
+    """eval.py's ceiling line on the nonlinear plant names the starts solved and says the lattice
+    is not computed, instead of printing NaN for it."""
+    import json
+
+    from agents.protocol import ceiling_line
+    from highalpha_env.analysis.recoverable_nonlinear import cached_ceiling
+
+    dyn = LateralDynamics(ac, "nonlinear", 40.0)
+    rec = {"command": "x", "alpha_deg": 40.0, "physics": "full", "T_s": 10.0, "hold_s": 2.0, "draws_of": 5,
+           "test_seed": 7, "batch": [0, 3], "start": {"recoverable_mask": [True, False, True], "share": 2 / 3,
+                                                      "status": {}}}
+    (tmp_path / "nonlinear_ceiling.json").write_text(json.dumps(rec))
+    c, _ = cached_ceiling(dyn, None, results_dir=tmp_path)
+    line = ceiling_line(c, 5)
+    assert "nan" not in line.lower() and "first 3 of the 5" in line and "not computed" in line

@@ -38,6 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from agents.protocol import TEST_SEED, test_starts  # noqa: E402
+from highalpha_env.task import EPISODE_S  # noqa: E402
 from highalpha_env.analysis.recoverable_nonlinear import (CONSTRAINT_SETS, PHYSICS_VARIANTS,  # noqa: E402
                                                           STATUSES, NonlinearCeiling, physics_variant,
                                                           ray_extent, start_share)
@@ -78,16 +79,7 @@ def merge(paths) -> dict:
             st["reflown_worst_excess"] = max(st["reflown_worst_excess"] or -math.inf, s["reflown_worst_excess"])
     st["share"] = st["recoverable"] / st["n"]
     out["start"] = st
-    conv = {}
-    for d in parts:
-        for name, c in d.get("convergence", {}).items():
-            m = conv.setdefault(name, {"T_s": c["T_s"], "knot_s": c["knot_s"], "draws": 0, "recoverable": 0,
-                                       "base_recoverable": 0, "changed": 0, "status": {}})
-            for k in ("draws", "recoverable", "base_recoverable", "changed"):
-                m[k] += c[k]
-            for k, v in c["status"].items():
-                m["status"][k] = m["status"].get(k, 0) + v
-    out["convergence"] = conv
+    out["convergence"] = join_convergence([d.get("convergence", {}) for d in parts])
     for d in parts:
         if "slice_beta_p" in d:
             out["slice_beta_p"] = d["slice_beta_p"]
@@ -95,23 +87,115 @@ def merge(paths) -> dict:
     return out
 
 
-def table(paths) -> dict:
-    """One row per (constraint set, physics) from result JSONs of the same starts and T."""
+def join_convergence(convs) -> dict:
+    """The convergence checks of several runs as one (counts added per setting)."""
+    conv = {}
+    for cv in convs:
+        for name, c in cv.items():
+            m = conv.setdefault(name, {"T_s": c["T_s"], "knot_s": c["knot_s"], "draws": 0, "recoverable": 0,
+                                       "base_recoverable": 0, "changed": 0, "status": {}})
+            if (m["T_s"], m["knot_s"]) != (c["T_s"], c["knot_s"]):
+                raise ValueError(f"convergence {name!r}: T_s, knot_s = {c['T_s']}, {c['knot_s']} in one run, "
+                                 f"{m['T_s']}, {m['knot_s']} in another")
+            for k in ("draws", "recoverable", "base_recoverable", "changed"):
+                m[k] += c[k]
+            for k, v in c["status"].items():
+                m["status"][k] = m["status"].get(k, 0) + v
+    return conv
+
+
+def join_slices(slices) -> dict:
+    """The (beta, p) rays of several runs (pieces of one slice: same ray count and tolerance) as one."""
+    base = slices[0]
+    for s in slices[1:]:
+        if s["note"] != base["note"] or s.get("of_rays") != base.get("of_rays"):
+            raise ValueError("slice pieces of different ray sets or tolerances: "
+                             f"{base.get('of_rays')} rays, {base['note']!r} vs {s.get('of_rays')}, {s['note']!r}")
+    rays = sorted((r for s in slices for r in s["rays"]), key=lambda r: r["angle_deg"])
+    ang = [r["angle_deg"] for r in rays]
+    if len(set(ang)) != len(ang):
+        raise ValueError(f"slice pieces solve a ray twice (angles {ang})")
+    return {**base, "rays": rays}
+
+
+_SAME_STARTS = ("alpha_deg", "T_s", "knot_s", "draws_of", "test_seed", "batch")
+
+
+def table(paths, slice_paths=(), fly_names=()) -> dict:
+    """One row per (constraint set, physics) from result JSONs of the same starts and T (or the
+    rows of an earlier ``--table`` JSON of them), with the extents of the (beta, p) rays of
+    ``slice_paths`` (runs with ``--rays`` matched to a row by constraint set and physics; null where
+    none was solved) and, per row's physics, the flights of the controllers ``fly_names`` on the
+    whole test set (:func:`fly_variant`)."""
     parts = [json.loads(Path(p).read_text()) for p in paths]
     base = parts[0]
     rows = {}
     for p, d in zip(paths, parts):
-        for k in ("alpha_deg", "T_s", "knot_s", "draws_of", "test_seed", "batch"):
+        for k in _SAME_STARTS:
             if d.get(k) != base.get(k):
                 raise ValueError(f"{p}: {k} = {d.get(k)!r}, but {paths[0]} has {base.get(k)!r}; "
                                  "a table compares the same starts under the same settings")
+        if "rows" in d:  # an earlier table of the same starts: its rows as they were
+            rows.update({k: {f: v for f, v in r.items() if not f.startswith("ray_") and f != "flights"}
+                         for k, r in d["rows"].items()})
+            continue
         s = d["start"]
         rows[f"{d['constraints']}, {d.get('physics', 'full')}"] = {"constraints": d["constraints"],
                                                                  "physics": d.get("physics", "full"),
                                                                  "recoverable": s["recoverable"], "n": s["n"], "share": s["share"],
                                           **{k: v for k, v in s["status"].items()}, "source_command": d["command"]}
-    return {k: base[k] for k in ("alpha_deg", "T_s", "knot_s", "draws_of", "test_seed", "batch")} | \
-        {"rows": rows, "seconds": round(sum(d["seconds"] for d in parts), 1)}
+    extents, slice_commands = {}, []
+    for p in slice_paths:
+        d = json.loads(Path(p).read_text())
+        if "slice_beta_p" not in d or d["alpha_deg"] != base["alpha_deg"]:
+            raise ValueError(f"{p}: no (beta, p) rays at alpha = {base['alpha_deg']} deg (run with --rays)")
+        key = f"{d['constraints']}, {d.get('physics', 'full')}"
+        if key not in rows:
+            raise ValueError(f"{p}: rays of {key!r}, which no row of the table has ({', '.join(rows)})")
+        for r in d["slice_beta_p"]["rays"]:
+            extents.setdefault(key, {})[f"ray_{r['angle_deg']:g}"] = r["extent"]
+        slice_commands.append(d["command"])
+    names = sorted({k for e in extents.values() for k in e}, key=lambda k: float(k[4:]))
+    flights = {ph: fly_variant(base["alpha_deg"], ph, fly_names, base["draws_of"], base["test_seed"])
+               for ph in dict.fromkeys(r["physics"] for r in rows.values())} if fly_names else {}
+    for key, r in rows.items():
+        r.update({n: extents.get(key, {}).get(n) for n in names})
+        if flights:
+            r["flights"] = flights[r["physics"]]
+    out = {k: base[k] for k in _SAME_STARTS} | {"rows": rows, "rays": names, "slice_commands": slice_commands,
+                                                "seconds": round(sum(d["seconds"] for d in parts), 1)}
+    if fly_names:
+        out["flights_note"] = (f"each controller designed as eval.py does (on the row's plant, whose linearisation at "
+                               f"beta = 0 is the full model's) flown {EPISODE_S:g} s from all {base['draws_of']} test "
+                               "starts (START, seed "
+                               f"{base['test_seed']}) on the row's physics, departing at the env's departure limits")
+    return out
+
+
+def fly_variant(alpha_deg, physics, names, draws, seed) -> dict:
+    """The controllers ``names`` flown from the ``draws`` test starts on the nonlinear plant with
+    ``physics`` (``"full"`` or a :data:`PHYSICS_VARIANTS` name): per controller the success and
+    departure rates, the median departure time (s, of the departed rows) and which limit each
+    departure crossed first (the rigid state farthest past its limit, in units of the limit)."""
+    from agents.protocol import build
+    from highalpha_env.env import DEPARTURE_RAD
+    from highalpha_env.rollout import fly, make_core
+
+    aero = None if physics == "full" else physics_variant(physics)
+    core = make_core("nonlinear", alpha_deg, aero=aero)
+    x0 = test_starts(core, draws, seed)
+    out = {}
+    for n in names:
+        f = fly(build(n, core), core, x0, EPISODE_S)
+        dep = f.departed
+        over = np.abs(f.final_state[dep, :4]) / DEPARTURE_RAD
+        first = np.array(["beta", "p", "r", "phi"])[over.argmax(axis=1)] if dep.any() else np.array([])
+        out[n] = {"success_rate": float(f.success.mean()), "departure_rate": float(dep.mean()),
+                  "median_departure_s": float(np.median(f.departure_time_s[dep])) if dep.any() else None,
+                  "departed_by": {k: int((first == k).sum()) for k in ("beta", "p", "r", "phi")}}
+        print(f"{physics:>13} {n:>10}: success {out[n]['success_rate']:.3f}, departed {out[n]['departure_rate']:.3f} "
+              f"(median at {out[n]['median_departure_s']} s; first past {out[n]['departed_by']})")
+    return out
 
 
 def main(argv=None):
@@ -126,32 +210,47 @@ def main(argv=None):
     ap.add_argument("--knot", type=float, default=0.2, help="knot spacing, s (a whole number of env steps)")
     ap.add_argument("--rays", type=int, default=0, help="rays of the (beta, p) slice (0: none)")
     ap.add_argument("--ray-tol", type=float, default=0.02, help="bisection bracket, fraction of the edge")
+    ap.add_argument("--ray-index", default=None,
+                    help="comma-separated indices of the --rays angles to solve (default all; a slice in pieces)")
+    ap.add_argument("--check-rays", action="store_true",
+                    help="re-solve each ray's boundary bracket (last recoverable, first not) at knot/2 and at 2T")
     ap.add_argument("--check-draws", type=int, default=0, help="draws of the batch re-solved at knot/2 and at 2T")
     ap.add_argument("--merge", nargs="+", default=None, help="batch JSONs to join (nothing is solved)")
-    ap.add_argument("--slice-from", default=None, help="with --merge: take the (beta, p) rays from this JSON")
-    ap.add_argument("--convergence-from", default=None, help="with --merge: take the convergence check from this JSON")
-    ap.add_argument("--table", nargs="+", default=None, help="runs of several --physics to lay side by side")
+    ap.add_argument("--slice-from", nargs="+", default=None,
+                    help="with --merge: take the (beta, p) rays from these JSONs (pieces of one slice)")
+    ap.add_argument("--convergence-from", nargs="+", default=None,
+                    help="with --merge: take the convergence check from these JSONs (their counts added)")
+    ap.add_argument("--table", nargs="+", default=None,
+                    help="runs of several --physics to lay side by side (or an earlier --table JSON of them)")
+    ap.add_argument("--fly", default="",
+                    help="with --table: comma-separated controllers flown on each row's physics from all test starts")
     ap.add_argument("--json", default="out/nonlinear_ceiling.json")
     a = ap.parse_args(argv)
     cmd = "python tools/nonlinear_ceiling.py " + " ".join(argv if argv is not None else sys.argv[1:])
     if a.table:
-        out = {"command": cmd, **table(a.table)}
+        out = {"command": cmd, **table(a.table, a.slice_from or (),
+                                       [n.strip() for n in a.fly.split(",") if n.strip()])}
         p = Path(a.json)
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_text(json.dumps(out, indent=1))
         for k, r in out["rows"].items():
-            print(f"{k:>14}: {r['recoverable']} of {r['n']}")
+            print(f"{k:>24}: {r['recoverable']} of {r['n']}; " + ", ".join(f"{n} {r[n]}" for n in out["rays"]))
         return
     if a.merge:
         out = {"command": cmd, **merge(a.merge)}
-        for f, key in ((a.slice_from, "slice_beta_p"), (a.convergence_from, "convergence")):
-            if f:
+        for files, key in ((a.slice_from, "slice_beta_p"), (a.convergence_from, "convergence")):
+            got = []
+            for f in files or ():
                 d = json.loads(Path(f).read_text())
                 for k in ("alpha_deg", "constraints", "physics", "T_s", "knot_s", "draws_of", "test_seed"):
                     if d.get(k) != out.get(k):
                         raise ValueError(f"{f}: {k} = {d.get(k)!r}, the merged batches have {out.get(k)!r}")
-                out[key] = d[key]
+                if key not in d:
+                    raise ValueError(f"{f} has no {key!r} (run with --rays / --check-draws)")
+                got.append(d[key])
                 out["batch_commands"].append(d["command"])
+            if got:
+                out[key] = join_slices(got) if key == "slice_beta_p" else join_convergence(got)
     else:
         out = {"command": cmd, **solve(a)}
     p = Path(a.json)
@@ -168,8 +267,9 @@ def solve(a) -> dict:
     c = NonlinearCeiling(a.alpha, a.constraints, a.T, a.knot, aero=aero)
     starts = test_starts(c.dyn, a.draws)
     i, j = (0, a.draws) if a.batch is None else (int(v) for v in a.batch.split(":"))
-    if not (0 <= i < j <= a.draws):
-        raise ValueError(f"--batch {a.batch}: need 0 <= i < j <= --draws ({a.draws})")
+    if not (0 <= i <= j <= a.draws) or (i == j and not a.rays):
+        raise ValueError(f"--batch {a.batch}: need 0 <= i < j <= --draws ({a.draws}) "
+                         "(i = j, no START draws, only with --rays)")
     starts = starts[i:j]
     out = {"alpha_deg": a.alpha, "constraints": a.constraints, "physics": a.physics, "limits": c.limits,
            "T_s": a.T, "knot_s": a.knot, "hold_s": (c.K - c.k_box) * c.h, "substeps": c.substeps,
@@ -191,17 +291,34 @@ def solve(a) -> dict:
     out["convergence"] = conv
     if a.rays:
         lim = np.array([c.limits["beta"], c.limits["p"]])
+        angles = np.linspace(0.0, math.pi, a.rays, endpoint=False)
+        idx = range(a.rays) if a.ray_index is None else [int(v) for v in a.ray_index.split(",")]
+        if any(not 0 <= k < a.rays for k in idx):
+            raise ValueError(f"--ray-index {a.ray_index}: indices of the {a.rays} rays are 0 … {a.rays - 1}")
+        check = {"knot/2": (a.T, a.knot / 2), "2T": (2 * a.T, a.knot)} if a.check_rays else {}
+        checkers = {name: NonlinearCeiling(a.alpha, a.constraints, T, h, aero=aero) for name, (T, h) in check.items()}
         rays = []
-        for ang in np.linspace(0.0, math.pi, a.rays, endpoint=False):
+        for k in idx:
+            ang = angles[k]
             d = np.zeros(c.n)
             d[0], d[1] = lim[0] * math.cos(ang), lim[1] * math.sin(ang)
-            s = ray_extent(c, d, 1.0, tol=a.ray_tol)
-            rays.append({"angle_deg": math.degrees(ang), "extent": s, "beta_deg": math.degrees(s * d[0]),
-                         "p_dps": math.degrees(s * d[1])})
-            print(f"ray {math.degrees(ang):5.1f} deg: extent {s:.3f} of the limits")
+            w0, c0 = time.time(), time.process_time()
+            s, hi, solves = ray_extent(c, d, 1.0, tol=a.ray_tol, bracket=True)
+            ray = {"angle_deg": math.degrees(ang), "extent": s, "beta_deg": math.degrees(s * d[0]),
+                   "p_dps": math.degrees(s * d[1]), "not_recoverable_at": hi, "solves": solves,
+                   "seconds": round(time.time() - w0, 1), "cpu_seconds": round(time.process_time() - c0, 1)}
+            print(f"ray {math.degrees(ang):5.1f} deg: extent {s:.3f} of the limits (first not: {hi}), "
+                  f"{solves} solves, {ray['seconds']} s")
+            if checkers and hi is not None:  # does the boundary bracket hold with finer knots / longer T?
+                ray["convergence"] = {name: {"T_s": cc.T, "knot_s": cc.h,
+                                             "at_extent": cc.solve(s * d).recoverable if s > 0 else None,
+                                             "at_not_recoverable": cc.solve(hi * d).recoverable}
+                                      for name, cc in checkers.items()}
+                print(f"  bracket re-solved: {ray['convergence']}")
+            rays.append(ray)
         out["slice_beta_p"] = {"note": "rays from trim in (beta/beta_lim, p/p_lim), r = phi = 0, lag states 0; "
                                f"extent 1 = the constraint set's edge; bisection to {a.ray_tol:g} of the edge (extent: the "
-                               "largest recoverable probe)",
+                               "largest recoverable probe)", "of_rays": a.rays,
                                "rays": rays}
     out["seconds"] = round(time.time() - t0, 1)
     return out

@@ -404,22 +404,26 @@ def share_json(answers) -> dict:
             "reflown_worst_excess": float(max(excess)) if excess else None}
 
 
-def ray_extent(ceiling: NonlinearCeiling, direction: np.ndarray, s_max: float, tol: float = 0.02) -> float:
+def ray_extent(ceiling: NonlinearCeiling, direction: np.ndarray, s_max: float, tol: float = 0.02,
+               bracket: bool = False):
     """Largest s in [0, s_max] with s·direction (n,) recoverable, by bisection (relative ``tol``),
     warm-started from the last feasible answer; 0 if even the first probe fails. Assumes the
-    recoverable set is star-shaped about trim along the ray (bisection finds one boundary)."""
-    lo, hi = 0.0, float(s_max)
+    recoverable set is star-shaped about trim along the ray (bisection finds one boundary).
+    With ``bracket``: ``(lo, hi, solves)``, the extent, the smallest probe found not recoverable
+    (None when s_max itself is) and the number of problems solved."""
+    lo, hi, solves = 0.0, float(s_max), 1
     if ceiling.solve(hi * direction).recoverable:
-        return hi
+        return (hi, None, solves) if bracket else hi
     warm = None
     while hi - lo > tol * s_max:
         mid = 0.5 * (lo + hi)
         a = ceiling.solve(mid * direction, warm=warm)
+        solves += 1
         if a.recoverable:
             lo, warm = mid, (a.states, a.deflections)
         else:
             hi = mid
-    return lo
+    return (lo, hi, solves) if bracket else lo
 
 
 #: Large-amplitude effects of eq. (6) that :func:`physics_variant` switches off, one at a time:
