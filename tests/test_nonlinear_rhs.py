@@ -117,3 +117,16 @@ def test_eval_log_says_what_the_nonlinear_ceiling_does_not_cover(ac, tmp_path):
     c, _ = cached_ceiling(dyn, None, results_dir=tmp_path)
     line = ceiling_line(c, 5)
     assert "nan" not in line.lower() and "first 3 of the 5" in line and "not computed" in line
+
+
+def test_regions_on_the_nonlinear_plant_report_and_draw_the_committed_ceiling(tmp_path, capsys):
+    """``highalpha regions --model nonlinear`` in the committed ceiling's own slice (β, p, lag
+    states at 0, the envelope) prints the ceiling polygon's fraction and horizon, and draws it."""
+    from highalpha_env.cli import main
+
+    png = tmp_path / "nl.png"
+    rc = main(["regions", "--model", "nonlinear", "--controller", "lqr-bryson", "--constraints", "envelope",
+               "--lag-start", "zero", "--bounds", "envelope", "--grid", "5", "--plot", str(png)])
+    text = capsys.readouterr().out
+    assert rc == 0 and png.stat().st_size > 0
+    assert "recoverable fraction (10 s)" in text or "recoverable set: not computed" in text

@@ -63,7 +63,7 @@ def merge(paths) -> dict:
     out = {k: base[k] for k in _SETTINGS if k in base}
     out["limits"] = base["limits"]
     out["batch"] = [parts[0]["batch"][0], parts[-1]["batch"][1]]
-    out["batch_commands"] = [d["command"] for d in parts]
+    out["batch_commands"] = [c for d in parts for c in d.get("batch_commands", [d["command"]])]  # a merge's own pieces
     st = {"n": 0, "recoverable": 0, "status": {s: 0 for s in STATUSES}, "ipopt_status": {}, "certified_by": {},
           "recoverable_mask": [], "answer": [], "violation": [], "reflown_worst_excess": None}
     for d in parts:
@@ -104,18 +104,31 @@ def join_convergence(convs) -> dict:
     return conv
 
 
+#: the flat fields of a ray's boundary check (--check-rays; null where the ray was not checked)
+RAY_CHECKS = {"knot2_at_extent": ("knot/2", "at_extent"), "knot2_at_not": ("knot/2", "at_not_recoverable"),
+              "T2_at_extent": ("2T", "at_extent"), "T2_at_not": ("2T", "at_not_recoverable")}
+
+
 def join_slices(slices) -> dict:
-    """The (beta, p) rays of several runs (pieces of one slice: same ray count and tolerance) as one."""
+    """The (beta, p) rays of several runs (pieces of one slice: same ray count and tolerance) as one.
+    A ray solved in two pieces must have the same answer (the solves are deterministic); its
+    records are joined. Each ray gets the flat fields of :data:`RAY_CHECKS`."""
     base = slices[0]
     for s in slices[1:]:
         if s["note"] != base["note"] or s.get("of_rays") != base.get("of_rays"):
             raise ValueError("slice pieces of different ray sets or tolerances: "
                              f"{base.get('of_rays')} rays, {base['note']!r} vs {s.get('of_rays')}, {s['note']!r}")
-    rays = sorted((r for s in slices for r in s["rays"]), key=lambda r: r["angle_deg"])
-    ang = [r["angle_deg"] for r in rays]
-    if len(set(ang)) != len(ang):
-        raise ValueError(f"slice pieces solve a ray twice (angles {ang})")
-    return {**base, "rays": rays}
+    rays = {}
+    for r in (r for s in slices for r in s["rays"]):
+        old = rays.get(r["angle_deg"])
+        if old is not None and (old["extent"], old.get("not_recoverable_at")) != (r["extent"], r.get("not_recoverable_at")):
+            raise ValueError(f"ray {r['angle_deg']:g} deg solved twice with different answers: extent "
+                             f"{old['extent']} vs {r['extent']}")
+        rays[r["angle_deg"]] = {**(old or {}), **r} if old is None or "convergence" in r else {**r, **old}
+    for r in rays.values():
+        for flat, (name, key) in RAY_CHECKS.items():
+            r[flat] = r.get("convergence", {}).get(name, {}).get(key)
+    return {**base, "rays": [rays[k] for k in sorted(rays)]}
 
 
 _SAME_STARTS = ("alpha_deg", "T_s", "knot_s", "draws_of", "test_seed", "batch")
@@ -249,6 +262,7 @@ def main(argv=None):
                     raise ValueError(f"{f} has no {key!r} (run with --rays / --check-draws)")
                 got.append(d[key])
                 out["batch_commands"].append(d["command"])
+                out["seconds"] = round(out["seconds"] + d["seconds"], 1)
             if got:
                 out[key] = join_slices(got) if key == "slice_beta_p" else join_convergence(got)
     else:

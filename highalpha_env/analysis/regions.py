@@ -991,7 +991,8 @@ def region_case(core, policy, controller: str, sl: Slice, inputs: str = "tv,aile
         if core.dyn.aero.is_nonlinear:
             rec = _nonlinear_ceiling_on_slice(core, sl, constraints, out)
             if rec is not None:
-                out.update({"recoverable_error": None, "recoverable_fraction": float(rec.mean()),
+                out.update({"recoverable_error": None, "recoverable_horizon_s": out["nonlinear_ceiling"]["T_s"],
+                            "recoverable_fraction": float(rec.mean()),
                             "recoverable_area": float(rec.sum() * cell), "coverage_recoverable": coverage(att, rec),
                             "attracted_outside_recoverable": outside_count(att, rec, sl.grid)})
                 rec = None  # the LP's figures below are not this set's

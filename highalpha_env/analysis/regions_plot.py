@@ -58,6 +58,12 @@ def plot_slice(path, out: dict, sl: Slice, ctrl, att):
     fill_mask(ax, sl, att, "tab:blue", f"attraction, {out['controller']} ({out['coverage']:.0%} of the controllable)")
     draw_mask(ax, sl, ctrl, colors="k", linewidths=2)
     ax.plot([], [], "k-", label=f"controllable ({out['controllable_fraction']:.0%})")
+    poly = (out.get("nonlinear_ceiling") or {}).get("slice_polygon_deg")
+    if poly:  # the nonlinear plant's optimal-control ceiling: its rays' polygon (coarse, inscribed)
+        closed = np.vstack([poly, poly[:1]])
+        ax.plot(closed[:, 0], closed[:, 1], color="tab:green", lw=2, ls="--",
+                label=f"recoverable in C = {out['nonlinear_ceiling']['constraints']}, T = "
+                      f"{out['nonlinear_ceiling']['T_s']:g} s ({len(poly) // 2} rays, mirrored)")
     label_axes(ax, sl)
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title(f"{out['model']}, α0 = {out['alpha']:g}°, inputs {'+'.join(out['inputs'])}\n"
