@@ -1,11 +1,12 @@
 """The nonlinear plant's recoverable set by optimal control: START share and a (beta, p) slice.
 
     python tools/nonlinear_ceiling.py [--alpha 40] [--constraints envelope] [--draws 200]
-        [--batch 0:50] [--T 10] [--knot 0.2] [--rays 4] [--check-draws 20]
-        [--json out/nonlinear_ceiling.json]
-    python tools/nonlinear_ceiling.py --merge out/a.json out/b.json ... [--slice-from R.json]
-        [--convergence-from C.json] --json out/merged.json
-    python tools/nonlinear_ceiling.py --table out/full.json out/no_k.json ... --json out/physics.json
+        [--batch 0:50] [--T 10] [--knot 0.2] [--rays 4] [--ray-index 0,1] [--check-rays]
+        [--check-draws 20] [--json out/nonlinear_ceiling.json]
+    python tools/nonlinear_ceiling.py --merge out/a.json out/b.json ... [--slice-from R.json ...]
+        [--convergence-from C.json ...] --json out/merged.json
+    python tools/nonlinear_ceiling.py --table out/full.json out/no_k.json ... [--slice-from R.json ...]
+        [--fly lqr,lqr-bryson,place] --json out/physics.json
 
 The starts are the protocol's test set (agents.protocol.test_starts: the env's START
 distribution, seed 2026, ``--draws`` of them), the same starts ``eval.py`` flies, so that the
@@ -17,9 +18,13 @@ only (long runs in pieces), ``--merge`` joins such pieces (same settings) into o
 ``--check-draws`` of a batch are solved again with half the knot spacing and with twice T (how the
 answer moves with knots and horizon). The (β, p) slice: rays from trim in (β/β_lim, p/p_lim) of
 the constraint set at ``--rays`` angles over the upper half plane (the model is odd in the state:
-the lower half is the mirror), lag states and r, φ at 0, each bisected for its recoverable extent.
+the lower half is the mirror), lag states and r, φ at 0, each bisected for its recoverable extent
+(``--ray-index`` solves some of them, ``--batch i:i`` no START draws: a slice in pieces, joined
+by ``--merge ... --slice-from``; ``--check-rays`` re-solves each ray's bracket at knot/2 and 2T).
 ``--physics`` switches a large-amplitude effect off (physics_variant); ``--table`` lays such runs
-(the same starts) side by side, one row per constraint set and physics. Writes JSON (default out/);
+(the same starts) side by side, one row per constraint set and physics, with the extents of the
+rays of ``--slice-from`` runs and, with ``--fly``, the given controllers flown from the whole test
+set on each row's physics (what departs the controllers, beside what bounds the set). Writes JSON (default out/);
 the committed copy is docs/results/nonlinear_ceiling.json.
 """
 
@@ -178,11 +183,40 @@ def table(paths, slice_paths=(), fly_names=()) -> dict:
     out = {k: base[k] for k in _SAME_STARTS} | {"rows": rows, "rays": names, "slice_commands": slice_commands,
                                                 "seconds": round(sum(d["seconds"] for d in parts), 1)}
     if fly_names:
+        out["k_speedup"] = k_speedup(base["alpha_deg"])
         out["flights_note"] = (f"each controller designed as eval.py does (on the row's plant, whose linearisation at "
                                f"beta = 0 is the full model's) flown {EPISODE_S:g} s from all {base['draws_of']} test "
                                "starts (START, seed "
                                f"{base['test_seed']}) on the row's physics, departing at the env's departure limits")
     return out
+
+
+#: the ΔC at which the aircraft file calibrates the C_l lag's k3 tables ("50 % faster at ΔC = 0.02")
+K3_CALIBRATION_DC = 0.02
+
+
+def k_speedup(alpha_deg, betas_deg=(8.0, 10.0, 14.4, 18.0)) -> dict:
+    """How much faster the k terms make the C_l vortex lag: dC_l,d/dt of the full model over that
+    with the k terms off (``no_k``), at r = p = φ = 0, for a lag ΔC = K3_CALIBRATION_DC short of its
+    static value (the calibration point) and for a sudden sideslip (the lag at 0, ΔC = its whole
+    static value), per |β| (deg). The ratio is 1 + k3 w(β) τ ΔC² for eq. (6)'s cubic term alone."""
+    from highalpha_env.dynamics import LateralDynamics
+
+    full = LateralDynamics(None, "nonlinear", alpha_deg)
+    nok = LateralDynamics(None, physics_variant("no_k"), alpha_deg)
+    i = full.state_names.index("Cl_d")
+    g = full._nl[[lag.coefficient for lag in full._nl].index("Cl")]
+    rows = []
+    for b in betas_deg:
+        st = float(g.static_delta(math.radians(b)))
+        row = {"beta_deg": b, "static_delta_C": st}
+        for name, dC in (("at_calibration", K3_CALIBRATION_DC), ("at_sudden_sideslip", st)):
+            x = np.zeros((1, full.n))
+            x[0, 0], x[0, i] = math.radians(b), st - dC
+            u = np.zeros((1, 2))
+            row[name] = float(full.rhs(x, u)[0, i] / nok.rhs(x, u)[0, i])
+        rows.append(row)
+    return {"alpha_deg": alpha_deg, "calibration_dC": K3_CALIBRATION_DC, "rows": rows}
 
 
 def fly_variant(alpha_deg, physics, names, draws, seed) -> dict:
