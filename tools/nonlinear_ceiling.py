@@ -143,7 +143,7 @@ def table(paths, slice_paths=(), fly_names=()) -> dict:
     """One row per (constraint set, physics) from result JSONs of the same starts and T (or the
     rows of an earlier ``--table`` JSON of them), with the extents of the (beta, p) rays of
     ``slice_paths`` (runs with ``--rays`` matched to a row by constraint set and physics; null where
-    none was solved) and, per row's physics, the flights of the controllers ``fly_names`` on the
+    none was solved; a setting with rays but no START run gets a row of nulls for START) and, per row's physics, the flights of the controllers ``fly_names`` on the
     whole test set (:func:`fly_variant`)."""
     parts = [json.loads(Path(p).read_text()) for p in paths]
     base = parts[0]
@@ -168,8 +168,9 @@ def table(paths, slice_paths=(), fly_names=()) -> dict:
         if "slice_beta_p" not in d or d["alpha_deg"] != base["alpha_deg"]:
             raise ValueError(f"{p}: no (beta, p) rays at alpha = {base['alpha_deg']} deg (run with --rays)")
         key = f"{d['constraints']}, {d.get('physics', 'full')}"
-        if key not in rows:
-            raise ValueError(f"{p}: rays of {key!r}, which no row of the table has ({', '.join(rows)})")
+        if key not in rows:  # rays of a setting whose START draws were not solved: a row of rays only
+            rows[key] = {"constraints": d["constraints"], "physics": d.get("physics", "full"), "recoverable": None,
+                         "n": None, "share": None, **{k: None for k in STATUSES}, "source_command": None}
         for r in d["slice_beta_p"]["rays"]:
             extents.setdefault(key, {})[f"ray_{r['angle_deg']:g}"] = r["extent"]
         slice_commands.append(d["command"])
