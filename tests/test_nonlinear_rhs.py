@@ -130,3 +130,30 @@ def test_regions_on_the_nonlinear_plant_report_and_draw_the_committed_ceiling(tm
     text = capsys.readouterr().out
     assert rc == 0 and png.stat().st_size > 0
     assert "recoverable fraction (10 s)" in text or "recoverable set: not computed" in text
+
+
+def test_ceiling_slice_pieces_join_and_contradictions_are_refused():
+    """Rays of a slice solved in pieces (``--ray-index``) join in angle order with their boundary
+    checks flattened; a ray solved twice with different answers is an error, not a silent pick."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    from nonlinear_ceiling import join_slices
+
+    def ray(a, s, hi, **kw):
+        return {"angle_deg": a, "extent": s, "not_recoverable_at": hi, **kw}
+
+    note = {"note": "n", "of_rays": 4}
+    check = {"knot/2": {"at_extent": True, "at_not_recoverable": True}, "2T": {"at_extent": True,
+                                                                            "at_not_recoverable": False}}
+    j = join_slices([{**note, "rays": [ray(90.0, 0.9, 0.91)]},
+                     {**note, "rays": [ray(0.0, 0.95, 0.97), ray(45.0, 0.77, 0.78)]},
+                     {**note, "rays": [ray(45.0, 0.77, 0.78, convergence=check)]}])
+    assert [r["angle_deg"] for r in j["rays"]] == [0.0, 45.0, 90.0]
+    assert j["rays"][1]["knot2_at_not"] is True and j["rays"][1]["T2_at_not"] is False
+    assert j["rays"][0]["knot2_at_extent"] is None
+    with pytest.raises(ValueError, match="different answers"):
+        join_slices([{**note, "rays": [ray(45.0, 0.77, 0.78)]}, {**note, "rays": [ray(45.0, 0.5, 0.52)]}])
+    with pytest.raises(ValueError, match="different ray sets"):
+        join_slices([{**note, "rays": []}, {"note": "n", "of_rays": 8, "rays": []}])
