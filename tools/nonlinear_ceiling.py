@@ -141,7 +141,8 @@ _SAME_STARTS = ("alpha_deg", "T_s", "knot_s", "draws_of", "test_seed", "batch")
 
 def table(paths, slice_paths=(), fly_names=()) -> dict:
     """One row per (constraint set, physics) from result JSONs of the same starts and T (or the
-    rows of an earlier ``--table`` JSON of them), with the extents of the (beta, p) rays of
+    rows of an earlier ``--table`` JSON of them; a later JSON may solve fewer of the same first
+    starts, its row's ``n`` says how many), with the extents of the (beta, p) rays of
     ``slice_paths`` (runs with ``--rays`` matched to a row by constraint set and physics; null where
     none was solved; a setting with rays but no START run gets a row of nulls for START) and, per row's physics, the flights of the controllers ``fly_names`` on the
     whole test set (:func:`fly_variant`)."""
@@ -149,10 +150,13 @@ def table(paths, slice_paths=(), fly_names=()) -> dict:
     base = parts[0]
     rows = {}
     for p, d in zip(paths, parts):
-        for k in _SAME_STARTS:
+        for k in _SAME_STARTS[:-1]:
             if d.get(k) != base.get(k):
                 raise ValueError(f"{p}: {k} = {d.get(k)!r}, but {paths[0]} has {base.get(k)!r}; "
                                  "a table compares the same starts under the same settings")
+        if d["batch"][0] != base["batch"][0] or d["batch"][1] > base["batch"][1]:
+            raise ValueError(f"{p}: starts {d['batch']}, but {paths[0]} has {base['batch']}; a row may solve "
+                             "fewer of the same first starts (its n says how many), not others")
         if "rows" in d:  # an earlier table of the same starts: its rows as they were
             rows.update({k: {f: v for f, v in r.items() if not f.startswith("ray_") and f != "flights"}
                          for k, r in d["rows"].items()})
