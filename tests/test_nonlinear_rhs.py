@@ -99,3 +99,61 @@ def test_cached_ceiling_only_for_its_own_test_starts(ac, tmp_path):
     other = sample_initial_states(np.random.default_rng(8), 5, dyn.state_names)
     c, start = cached_ceiling(dyn, other, results_dir=tmp_path)
     assert start is None and "another set" in c["error"]
+
+
+def test_eval_log_says_what_the_nonlinear_ceiling_does_not_cover(ac, tmp_path):
+    """eval.py's ceiling line on the nonlinear plant names the starts solved and says the lattice
+    is not computed, instead of printing NaN for it."""
+    import json
+
+    from agents.protocol import ceiling_line
+    from highalpha_env.analysis.recoverable_nonlinear import cached_ceiling
+
+    dyn = LateralDynamics(ac, "nonlinear", 40.0)
+    rec = {"command": "x", "alpha_deg": 40.0, "physics": "full", "T_s": 10.0, "hold_s": 2.0, "draws_of": 5,
+           "test_seed": 7, "batch": [0, 3], "start": {"recoverable_mask": [True, False, True], "share": 2 / 3,
+                                                      "status": {}}}
+    (tmp_path / "nonlinear_ceiling.json").write_text(json.dumps(rec))
+    c, _ = cached_ceiling(dyn, None, results_dir=tmp_path)
+    line = ceiling_line(c, 5)
+    assert "nan" not in line.lower() and "first 3 of the 5" in line and "not computed" in line
+
+
+def test_regions_on_the_nonlinear_plant_report_and_draw_the_committed_ceiling(tmp_path, capsys):
+    """``highalpha regions --model nonlinear`` in the committed ceiling's own slice (β, p, lag
+    states at 0, the envelope) prints the ceiling polygon's fraction and horizon, and draws it."""
+    from highalpha_env.cli import main
+
+    png = tmp_path / "nl.png"
+    rc = main(["regions", "--model", "nonlinear", "--controller", "lqr-bryson", "--constraints", "envelope",
+               "--lag-start", "zero", "--bounds", "envelope", "--grid", "5", "--plot", str(png)])
+    text = capsys.readouterr().out
+    assert rc == 0 and png.stat().st_size > 0
+    assert "recoverable fraction (10 s)" in text or "recoverable set: not computed" in text
+
+
+def test_ceiling_slice_pieces_join_and_contradictions_are_refused():
+    """Rays of a slice solved in pieces (``--ray-index``) join in angle order with their boundary
+    checks flattened; a ray solved twice with different answers is an error, not a silent pick."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    from nonlinear_ceiling import join_slices
+
+    def ray(a, s, hi, **kw):
+        return {"angle_deg": a, "extent": s, "not_recoverable_at": hi, **kw}
+
+    note = {"note": "n", "of_rays": 4}
+    check = {"knot/2": {"at_extent": True, "at_not_recoverable": True}, "2T": {"at_extent": True,
+                                                                            "at_not_recoverable": False}}
+    j = join_slices([{**note, "rays": [ray(90.0, 0.9, 0.91)]},
+                     {**note, "rays": [ray(0.0, 0.95, 0.97), ray(45.0, 0.77, 0.78)]},
+                     {**note, "rays": [ray(45.0, 0.77, 0.78, convergence=check)]}])
+    assert [r["angle_deg"] for r in j["rays"]] == [0.0, 45.0, 90.0]
+    assert j["rays"][1]["knot2_at_not"] is True and j["rays"][1]["T2_at_not"] is False
+    assert j["rays"][0]["knot2_at_extent"] is None
+    with pytest.raises(ValueError, match="different answers"):
+        join_slices([{**note, "rays": [ray(45.0, 0.77, 0.78)]}, {**note, "rays": [ray(45.0, 0.5, 0.52)]}])
+    with pytest.raises(ValueError, match="different ray sets"):
+        join_slices([{**note, "rays": []}, {"note": "n", "of_rays": 8, "rays": []}])
