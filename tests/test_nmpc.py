@@ -81,3 +81,21 @@ def test_ceiling_first_needs_the_box_and_a_matching_ceiling(core):
                      coarse_s=0.2, horizon_s=3.0, ceiling=Other())
     with pytest.raises(ValueError, match="coarse_s = 0.2 s must match"):
         pol.predict(np.zeros((1, core.n + 2)))
+
+
+def test_slice_coverage_bound_stops_at_the_first_failed_probe_and_scales_as_an_area():
+    """tools/nmpc_slice.py: a ray's bound is the last probe before the first failure (a later
+    success from a fragile plan does not extend it), and the area bound of a uniform fraction f
+    is f² of the ceiling polygon's area."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    from nmpc_slice import area_bound, ray_bounds
+
+    rows = [{"angle_deg": 90.0, "fraction": f, "success": s} for f, s in ((0.5, True), (0.75, False), (1.0, True))]
+    rows += [{"angle_deg": 0.0, "fraction": f, "success": True} for f in (0.5, 1.0)]
+    assert ray_bounds(rows) == {"0": 1.0, "90": 0.5}
+    rays = [{"angle_deg": a, "extent": e} for a, e in ((0.0, 0.95), (45.0, 0.77), (90.0, 0.89), (135.0, 0.86))]
+    assert area_bound(rays, {k: 0.6 for k in ("0", "45", "90", "135")}) == pytest.approx(0.36, rel=1e-12)
+    assert area_bound(rays, {"0": 1.0, "45": 1.0, "90": 0.5, "135": 1.0}) < 1.0
