@@ -86,6 +86,8 @@ def main(argv=None):
     ap.add_argument("--json", default="out/nmpc_slice.json")
     a = ap.parse_args(argv)
     cmd = "python tools/nmpc_slice.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    ceiling = json.loads(Path(a.ceiling).read_text())
+    rays = ceiling.get("slice_beta_p", {}).get("rays")
     if a.merge:
         parts = [json.loads(Path(p).read_text()) for p in a.merge]
         for p, d in zip(a.merge, parts):
@@ -99,10 +101,8 @@ def main(argv=None):
         fractions = [float(f) for f in a.fractions.split(",")]
         if not fractions or any(not 0 < f <= 1 for f in fractions):
             raise SystemExit(f"--fractions {a.fractions!r}: comma-separated numbers in (0, 1]")
-        ceiling = json.loads(Path(a.ceiling).read_text())
-        if "slice_beta_p" not in ceiling:
+        if not rays:
             raise SystemExit(f"{a.ceiling} has no slice_beta_p: run tools/nonlinear_ceiling.py --rays first")
-        rays = ceiling["slice_beta_p"]["rays"]
         idx = list(range(len(rays))) if a.rays is None else [int(i) for i in a.rays.split(",")]
         if any(not 0 <= i < len(rays) for i in idx):
             raise SystemExit(f"--rays {a.rays!r}: indices in 0..{len(rays) - 1}")
@@ -122,8 +122,7 @@ def main(argv=None):
                "ceiling_command": ceiling["command"], "rays_run": idx, "rows": rows,
                "wall_s": round(time.perf_counter() - t0, 1)}
     out["coverage_lower_bound_per_ray"] = ray_bounds(out["rows"])
-    rays = json.loads(Path(a.ceiling).read_text())["slice_beta_p"]["rays"]
-    if all(f"{r['angle_deg']:g}" in out["coverage_lower_bound_per_ray"] for r in rays):
+    if rays and all(f"{r['angle_deg']:g}" in out["coverage_lower_bound_per_ray"] for r in rays):
         out["area_coverage_lower_bound"] = area_bound(rays, out["coverage_lower_bound_per_ray"])
     out["probes_recovered"] = [sum(r["success"] for r in out["rows"]), len(out["rows"])]
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
