@@ -63,6 +63,32 @@ def test_ceiling_recovers_an_easy_start_within_the_actuator_limits_as_flown(ac):
     assert not c.solve(x0).recoverable
 
 
+def test_a_certified_plan_carried_to_finer_knots_or_longer_T_stays_certified(ac):
+    """The ceiling is monotone in the transcription: a start certified with knots 0.4 s and T = 6 s
+    stays recoverable with half the knots (the carried plan is the same deflection history, so the
+    same flight, certified again without a solve) and with twice T (the plan warm-starts the longer
+    problem); a carried plan the actuators cannot fly is not a certificate."""
+    from highalpha_env.analysis.recoverable_nonlinear import NonlinearCeiling
+
+    c = NonlinearCeiling(40.0, "envelope", T=6.0, knot_s=0.4, aircraft=ac)
+    x0 = np.zeros(c.n)
+    x0[:4] = np.radians([5.6, -3.2, 3.6, 0.4])
+    a = c.solve(x0)
+    assert a.recoverable
+    fine = NonlinearCeiling(40.0, "envelope", T=6.0, knot_s=0.2, aircraft=ac, guesses=())
+    w = fine.carry(a.states, a.deflections, c.h)
+    b = fine.solve(x0, carried=w)  # no warm start, no cold guesses: the carried flight alone
+    assert b.recoverable and b.plan == "carried"
+    if a.reflown == "open_loop":
+        assert abs(b.reflown_excess - a.reflown_excess) < 1e-9  # the same flight, knot for knot
+    long = NonlinearCeiling(40.0, "envelope", T=12.0, knot_s=0.4, aircraft=ac, guesses=())
+    w = long.carry(a.states, a.deflections, c.h)
+    assert long.solve(x0, warm=w, carried=w).recoverable
+    bad = (w[0], w[1] * 10.0)  # ten times the deflections: past the limit and the rate
+    r = long.solve(x0, carried=bad)
+    assert not r.recoverable and "carried: not admissible" in r.attempts and r.reflown_excess is None
+
+
 def test_physics_variants_switch_off_large_amplitude_terms_only(ac):
     """Each variant of the ceiling's physics table (recoverable_nonlinear.physics_variant) keeps
     the model's linearisation at β = 0 (the unsteady model) and differs from the full model at a

@@ -70,19 +70,22 @@ def merge(paths) -> dict:
     out["batch"] = [parts[0]["batch"][0], parts[-1]["batch"][1]]
     out["batch_commands"] = [c for d in parts for c in d.get("batch_commands", [d["command"]])]  # a merge's own pieces
     st = {"n": 0, "recoverable": 0, "status": {s: 0 for s in STATUSES}, "ipopt_status": {}, "certified_by": {},
-          "recoverable_mask": [], "answer": [], "violation": [], "reflown_worst_excess": None}
+          "plan": {}, "recoverable_mask": [], "answer": [], "violation": [], "reflown_worst_excess": None}
     for d in parts:
         s = d["start"]
         st["n"] += s["n"]
         st["recoverable"] += s["recoverable"]
-        for key in ("status", "ipopt_status", "certified_by"):
-            for k, v in s[key].items():
+        for key in ("status", "ipopt_status", "certified_by", "plan"):
+            for k, v in s.get(key, {}).items():
                 st[key][k] = st[key].get(k, 0) + v
         for key in ("recoverable_mask", "answer", "violation"):
             st[key] += s[key]
         if s["reflown_worst_excess"] is not None:
             st["reflown_worst_excess"] = max(st["reflown_worst_excess"] or -math.inf, s["reflown_worst_excess"])
     st["share"] = st["recoverable"] / st["n"]
+    if all("cpu_seconds" in d["start"] for d in parts):  # CPU s of the START solves (not the checks)
+        st["cpu_seconds"] = round(sum(d["start"]["cpu_seconds"] for d in parts), 1)
+        st["cpu_seconds_per_start"] = round(st["cpu_seconds"] / st["n"], 1)
     out["start"] = st
     out["convergence"] = join_convergence([d.get("convergence", {}) for d in parts])
     for d in parts:
@@ -93,25 +96,32 @@ def merge(paths) -> dict:
 
 
 def join_convergence(convs) -> dict:
-    """The convergence checks of several runs as one (counts added per setting)."""
+    """The convergence checks of several runs as one (counts added per setting; count dicts such as
+    ``status`` and ``plan`` added per key; ``cpu_seconds`` added)."""
     conv = {}
     for cv in convs:
         for name, c in cv.items():
-            m = conv.setdefault(name, {"T_s": c["T_s"], "knot_s": c["knot_s"], "draws": 0, "recoverable": 0,
-                                       "base_recoverable": 0, "changed": 0, "status": {}})
-            if (m["T_s"], m["knot_s"]) != (c["T_s"], c["knot_s"]):
-                raise ValueError(f"convergence {name!r}: T_s, knot_s = {c['T_s']}, {c['knot_s']} in one run, "
-                                 f"{m['T_s']}, {m['knot_s']} in another")
-            for k in ("draws", "recoverable", "base_recoverable", "changed"):
-                m[k] += c[k]
-            for k, v in c["status"].items():
-                m["status"][k] = m["status"].get(k, 0) + v
+            m = conv.setdefault(name, {"T_s": c["T_s"], "knot_s": c["knot_s"], "from": c.get("from", "cold")})
+            if (m["T_s"], m["knot_s"], m["from"]) != (c["T_s"], c["knot_s"], c.get("from", "cold")):
+                raise ValueError(f"convergence {name!r}: T_s, knot_s, from = {c['T_s']}, {c['knot_s']}, "
+                                 f"{c.get('from', 'cold')} in one run, {m['T_s']}, {m['knot_s']}, {m['from']} in another")
+            for k, v in c.items():
+                if k in ("T_s", "knot_s", "from"):
+                    continue
+                if isinstance(v, dict):
+                    d = m.setdefault(k, {})
+                    for kk, vv in v.items():
+                        d[kk] = d.get(kk, 0) + vv
+                else:
+                    m[k] = round(m.get(k, 0) + v, 1)
     return conv
 
 
 #: the flat fields of a ray's boundary check (--check-rays; null where the ray was not checked)
 RAY_CHECKS = {"knot2_at_extent": ("knot/2", "at_extent"), "knot2_at_not": ("knot/2", "at_not_recoverable"),
-              "T2_at_extent": ("2T", "at_extent"), "T2_at_not": ("2T", "at_not_recoverable")}
+              "T2_at_extent": ("2T", "at_extent"), "T2_at_not": ("2T", "at_not_recoverable"),
+              "both_at_extent": ("knot/2, 2T", "at_extent"), "both_at_not": ("knot/2, 2T", "at_not_recoverable"),
+              "knot2_extent": ("knot/2", "extent")}
 
 
 def join_slices(slices) -> dict:
@@ -266,7 +276,13 @@ def main(argv=None):
                     help="comma-separated indices of the --rays angles to solve (default all; a slice in pieces)")
     ap.add_argument("--check-rays", action="store_true",
                     help="re-solve each ray's boundary bracket (last recoverable, first not) at knot/2 and at 2T")
-    ap.add_argument("--check-draws", type=int, default=0, help="draws of the batch re-solved at knot/2 and at 2T")
+    ap.add_argument("--check-draws", type=int, default=0,
+                    help="draws of the batch re-solved at knot/2, at 2T and at both")
+    ap.add_argument("--check-from", choices=("carried", "cold"), default="carried",
+                    help="the re-solves start from the base setting's certified plans carried onto the refined "
+                         "knots (warm start and a flight to certify; default), or cold from the guesses")
+    ap.add_argument("--rebisect", action="store_true",
+                    help="with --check-rays: bisect each ray again with knot/2 above its extent (the extent's move)")
     ap.add_argument("--merge", nargs="+", default=None, help="batch JSONs to join (nothing is solved)")
     ap.add_argument("--slice-from", nargs="+", default=None,
                     help="with --merge: take the (beta, p) rays from these JSONs (pieces of one slice)")
@@ -314,6 +330,11 @@ def main(argv=None):
     print(f"wrote {p} [{out['seconds']} s]")
 
 
+def CHECKS(T, knot) -> dict:
+    """The refined transcriptions a result is checked against: name → (T s, knot s)."""
+    return {"knot/2": (T, knot / 2), "2T": (2 * T, knot), "knot/2, 2T": (2 * T, knot / 2)}
+
+
 def solve(a) -> dict:
     t0 = time.time()
     aero = None if a.physics == "full" else physics_variant(a.physics)
@@ -324,23 +345,36 @@ def solve(a) -> dict:
         raise ValueError(f"--batch {a.batch}: need 0 <= i < j <= --draws ({a.draws}) "
                          "(i = j, no START draws, only with --rays)")
     starts = starts[i:j]
+    answers = []
+    c0 = time.process_time()
     out = {"alpha_deg": a.alpha, "constraints": a.constraints, "physics": a.physics, "limits": c.limits,
            "T_s": a.T, "knot_s": a.knot, "hold_s": (c.K - c.k_box) * c.h, "substeps": c.substeps,
            "margin": list(c.margin), "draws_of": a.draws, "test_seed": TEST_SEED, "batch": [i, j],
-           "start": start_share(c, starts)}
+           "start": start_share(c, starts, answers=answers)}
+    out["start"]["cpu_seconds"] = round(time.process_time() - c0, 1)
     m = min(a.check_draws, len(starts))
     conv = {}
-    for name, (T, h) in {"knot/2": (a.T, a.knot / 2), "2T": (2 * a.T, a.knot)}.items():
+    for name, (T, h) in CHECKS(a.T, a.knot).items():
         if m == 0:
             break
+        c0 = time.process_time()
         cc = NonlinearCeiling(a.alpha, a.constraints, T, h, aero=aero)
-        r = start_share(cc, starts[:m])
+        carry = a.check_from == "carried"
+        # a longer T: the carried flight first (it already holds the box by the shorter T); finer
+        # knots: IPOPT first (the carried flight is the same flight, so IPOPT is what is measured)
+        first = T != a.T
+        r = start_share(cc, starts[:m], from_answers=answers[:m] if carry else None, from_knot_s=a.knot,
+                        carried_first=first)
         base = out["start"]["recoverable_mask"][:m]
-        conv[name] = {"T_s": T, "knot_s": h, "draws": m, "recoverable": r["recoverable"],
+        conv[name] = {"T_s": T, "knot_s": h, "from": a.check_from + (" (flown first)" if carry and first else ""),
+                      "draws": m, "recoverable": r["recoverable"],
                       "base_recoverable": int(sum(base)),
                       "changed": int(sum(x != y for x, y in zip(r["recoverable_mask"], base))),
-                      "status": r["status"]}
-        print(f"{name}: {r['recoverable']} of {m} (base setting: {conv[name]['base_recoverable']})")
+                      "lost": int(sum(y and not x for x, y in zip(r["recoverable_mask"], base))),
+                      "status": r["status"], "plan": {"solved": 0, "carried": 0, **r["plan"]},
+                      "certified_by": r["certified_by"], "cpu_seconds": round(time.process_time() - c0, 1)}
+        print(f"{name}: {r['recoverable']} of {m} (base setting: {conv[name]['base_recoverable']}; "
+              f"plans {conv[name]['plan']}, {conv[name]['cpu_seconds']} s CPU)")
     out["convergence"] = conv
     if a.rays:
         lim = np.array([c.limits["beta"], c.limits["p"]])
@@ -348,7 +382,7 @@ def solve(a) -> dict:
         idx = range(a.rays) if a.ray_index is None else [int(v) for v in a.ray_index.split(",")]
         if any(not 0 <= k < a.rays for k in idx):
             raise ValueError(f"--ray-index {a.ray_index}: indices of the {a.rays} rays are 0 … {a.rays - 1}")
-        check = {"knot/2": (a.T, a.knot / 2), "2T": (2 * a.T, a.knot)} if a.check_rays else {}
+        check = CHECKS(a.T, a.knot) if a.check_rays else {}
         checkers = {name: NonlinearCeiling(a.alpha, a.constraints, T, h, aero=aero) for name, (T, h) in check.items()}
         rays = []
         for k in idx:
@@ -357,16 +391,34 @@ def solve(a) -> dict:
             d[0], d[1] = lim[0] * math.cos(ang), lim[1] * math.sin(ang)
             w0, c0 = time.time(), time.process_time()
             s, hi, solves = ray_extent(c, d, 1.0, tol=a.ray_tol, bracket=True)
+            plan = c._warm if s > 0 else None  # the plan certified at the extent (the bisection's last)
             ray = {"angle_deg": math.degrees(ang), "extent": s, "beta_deg": math.degrees(s * d[0]),
                    "p_dps": math.degrees(s * d[1]), "not_recoverable_at": hi, "solves": solves,
                    "seconds": round(time.time() - w0, 1), "cpu_seconds": round(time.process_time() - c0, 1)}
             print(f"ray {math.degrees(ang):5.1f} deg: extent {s:.3f} of the limits (first not: {hi}), "
                   f"{solves} solves, {ray['seconds']} s")
-            if checkers and hi is not None:  # does the boundary bracket hold with finer knots / longer T?
-                ray["convergence"] = {name: {"T_s": cc.T, "knot_s": cc.h,
-                                             "at_extent": cc.solve(s * d).recoverable if s > 0 else None,
-                                             "at_not_recoverable": cc.solve(hi * d).recoverable}
-                                      for name, cc in checkers.items()}
+            if checkers and hi is not None:  # does the bracket hold with finer knots / longer T?
+                ray["convergence"] = {}
+                for name, cc in checkers.items():
+                    c0 = time.process_time()
+                    w = cc.carry(*plan, c.h) if plan is not None else None
+                    first = cc.T != c.T  # as for the START draws
+                    at_s = cc.solve(s * d, warm=w, carried=w, carried_first=first) if s > 0 else None
+                    # the bracket's far end: warm from the extent's plan (a neighbouring start)
+                    w2 = cc.carry(at_s.states, at_s.deflections, cc.h) if at_s is not None and at_s.recoverable else w
+                    at_hi = cc.solve(hi * d, warm=w2, carried=w2)
+                    e = {"T_s": cc.T, "knot_s": cc.h, "at_extent": None if at_s is None else at_s.recoverable,
+                         "at_not_recoverable": at_hi.recoverable}
+                    if name == "knot/2" and a.rebisect and at_s is not None and at_s.recoverable:
+                        # the extent with finer knots: bisection above the coarse extent
+                        lo2 = hi if at_hi.recoverable else s
+                        wl = (at_hi if at_hi.recoverable else at_s)
+                        s2, hi2, n2 = ray_extent(cc, d, 1.0, tol=a.ray_tol, bracket=True, lo=lo2,
+                                                 warm=(wl.states, wl.deflections))
+                        e.update({"extent": s2, "not_recoverable_at": hi2, "solves": n2 + 2,
+                                  "extent_moved": s2 - s})
+                    e["cpu_seconds"] = round(time.process_time() - c0, 1)
+                    ray["convergence"][name] = e
                 print(f"  bracket re-solved: {ray['convergence']}")
             rays.append(ray)
         out["slice_beta_p"] = {"note": "rays from trim in (beta/beta_lim, p/p_lim), r = phi = 0, lag states 0; "

@@ -37,6 +37,7 @@ import numpy as np
 from ..aircraft import Aircraft
 from ..dynamics import LateralDynamics, SideslipRangeError
 from ..env import DEPARTURE, DEPARTURE_RAD, RECOVERY
+from ..task import DEFAULT_DT
 from ..nonlinear_rhs import RhsData, casadi_ramp_integrator
 from .constraint_sets import rate_limits_valid
 
@@ -69,7 +70,9 @@ class Answer:
     :data:`STATUSES`; ``violation`` the least constraint violation the solver reached (in units of
     the limits; 0 for a feasible plan); ``attempts`` IPOPT's return status per initial guess tried;
     the plan's deflections (K + 1, 2) rad and states (K + 1, n) at the knots, and the re-flown
-    flight's worst excess over the constraints (rad or rad/s; ≤ 0 inside)."""
+    flight's worst excess over the constraints (rad or rad/s; ≤ 0 inside). ``plan`` says where a
+    certified plan came from: ``"solved"`` (this transcription's IPOPT solve) or ``"carried"``
+    (the ``carried`` plan of :meth:`NonlinearCeiling.solve`, flown as it was given)."""
 
     recoverable: bool
     status: str
@@ -79,6 +82,7 @@ class Answer:
     violation: float | None = None
     attempts: tuple = ()
     reflown: str | None = None
+    plan: str | None = None
 
 
 #: ``recoverable``: certified by the re-flown flight. ``infeasible``: every initial guess ended at a
@@ -142,12 +146,18 @@ class NonlinearCeiling:
     ipopt : dict, optional
         More IPOPT options (default: adaptive barrier parameter, which settles START draws the
         monotone strategy leaves at its iteration limit).
+    substeps : int, optional
+        RK4 sub-steps per knot. Default: the larger of the lag rows' stiffness bound (module
+        docstring) and ``knot_s / DEFAULT_DT``, which makes the transcription the production
+        Stepper's own RK4 step at the env's dt wherever the Stepper does not sub-step: a long
+        open-loop plan on the unstable plant then re-flies as planned instead of amplifying the
+        transcription's integration error.
     """
 
     def __init__(self, alpha_deg: float = 40.0, constraints: str = "envelope", T: float = 10.0,
                  knot_s: float = 0.2, aircraft: Aircraft | None = None, max_iter: int = 300,
                  aero=None, margin=(0.01, 0.05), elastic: bool = False, guesses=("line", "lqr", "last"),
-                 ipopt: dict | None = None):
+                 ipopt: dict | None = None, substeps: int | None = None):
         import casadi as ca
 
         self.dyn = dyn = LateralDynamics(aircraft, aero if aero is not None else "nonlinear", alpha_deg)
@@ -165,7 +175,17 @@ class NonlinearCeiling:
         ss = dyn._nl_stacked
         dC = np.array([[abs(float(g.static_delta(min(lim["beta"], dyn.aero.beta_max()))))] for g in dyn._nl])
         lam = float(ss.stiffness_bound(dC, dyn._hat).max())
-        self.substeps = m = max(1, math.ceil(lam * self.h / 1.0))
+        # and at least the production Stepper's own steps (dt = DEFAULT_DT): wherever the Stepper
+        # does not sub-step, the transcription is then its flight, and a long open-loop plan on the
+        # unstable plant re-flies as planned (with coarser sub-steps the integration error grows
+        # along the plan: T = 20 s plans were measured to leave the re-flight)
+        per_dt = round(self.h / DEFAULT_DT)
+        m = max(1, math.ceil(lam * self.h / 1.0))
+        if abs(per_dt * DEFAULT_DT - self.h) <= 1e-9 * self.h:
+            m = max(m, per_dt)
+        self.substeps = m = m if substeps is None else int(substeps)
+        if m < 1:
+            raise ValueError(f"substeps = {substeps!r}: need an integer >= 1 (or None: from the lags' stiffness)")
         F = self._F = casadi_ramp_integrator(data, self.h, m)  # RK4 along the ramp d0 → d1, as the Stepper
 
         # the elastic form: slacks S (units of the limits) on every state constraint, their sum the
@@ -229,6 +249,40 @@ class NonlinearCeiling:
         Xw[:, :4] = np.clip(Xw[:, :4], -self._box, self._box)
         return Xw, Dw
 
+    def carry(self, states: np.ndarray, deflections: np.ndarray, knot_s: float) -> tuple:
+        """A plan of another transcription (knot spacing ``knot_s`` s, states (K' + 1, n) and
+        deflections (K' + 1, 2) at its knots) on this ceiling's knots: (states (K + 1, n),
+        deflections (K + 1, 2)), a warm start and a flight to certify (:meth:`solve`).
+
+        The deflections are the plan's own ramps sampled at these knots: when ``knot_s`` is a
+        whole multiple of this ``knot_s`` (halving the knot) the deflection history is exactly the
+        same, knot for knot, so the carried plan is the same flight. The states are the plan's at
+        the knots the two share and this transcription's step from the knot before elsewhere (the
+        defects stay those of one step). Past the plan's end (a longer T) the deflections are
+        ``lqr-bryson``'s law δ = −K x flown from the plan's last state, which is in the recovery
+        box, where the linearisation holds (within the deflection limits and rates): the plan
+        extended by holding the box."""
+        Xs, Ds = np.asarray(states, float), np.asarray(deflections, float)
+        hs = float(knot_s)
+        if Xs.ndim != 2 or Ds.shape != (len(Xs), 2) or Xs.shape[1] != self.n:
+            raise ValueError(f"carry: states (K' + 1, {self.n}) and deflections (K' + 1, 2) of one plan, got "
+                             f"{Xs.shape} and {Ds.shape}")
+        ts = hs * np.arange(len(Ds))
+        X, D = np.empty((self.K + 1, self.n)), np.empty((self.K + 1, 2))
+        X[0], D[0] = Xs[0], Ds[0]
+        for k in range(self.K):
+            t1 = (k + 1) * self.h
+            if t1 <= ts[-1] + 1e-9 * hs:
+                D[k + 1] = [np.interp(t1, ts, Ds[:, i]) for i in range(2)]
+                j = int(round(t1 / hs))
+                on_knot = abs(j * hs - t1) <= 1e-9 * hs
+            else:
+                want = -self._Kfb @ X[k]
+                D[k + 1] = np.clip(D[k] + np.clip(want - D[k], -self._rate, self._rate), -self._dmax, self._dmax)
+                on_knot = False
+            X[k + 1] = Xs[j] if on_knot else np.array(self._F(X[k], D[k], D[k + 1])).ravel()
+        return X, D
+
     def _one(self, x0, d0, w):
         """IPOPT from the guess w = (states, deflections): (status, X, D, largest slack) or Nones."""
         opti, X, D = self._opti, self._X, self._D
@@ -258,13 +312,24 @@ class NonlinearCeiling:
             return status, None, None, math.inf
         return status, Xs, Ds, viol
 
-    def solve(self, x0: np.ndarray, d0=(0.0, 0.0), warm: tuple | None = None) -> Answer:
+    def solve(self, x0: np.ndarray, d0=(0.0, 0.0), warm: tuple | None = None,
+              carried: tuple | None = None, carried_first: bool = False) -> Answer:
         """Whether the start ``x0`` (n,) with deflections ``d0`` (rad) is recoverable (class docstring).
 
         Initial guesses, in turn until one is certified: ``warm`` (states (K + 1, n), deflections
         (K + 1, 2)) if given, then those of ``guesses``: ``"line"`` a straight line from x0 to trim
         with zero deflection, ``"lqr"`` the ``lqr-bryson`` flight (:meth:`lqr_guess`), ``"last"``
         the last certified answer of this object (a neighbouring start's plan).
+
+        ``carried`` (states, deflections on this ceiling's knots, e.g. :meth:`carry` of another
+        transcription's certified plan): if IPOPT from ``warm`` does not certify a plan, this plan
+        is re-flown as it is (:meth:`reflown`) before the cold guesses are tried. A certificate is a
+        flight of the production Stepper, whatever transcription proposed its deflections, so a
+        start certified with coarse knots or a shorter T stays certified with finer knots or a
+        longer T when its plan is carried (``Answer.plan`` says which certified it). With
+        ``carried_first`` the carried plan is flown before IPOPT runs from ``warm`` (a longer T: the
+        carried flight holds the box by the shorter T, already the longer T's success, so IPOPT
+        runs only if its extension leaves the constraints).
         """
         x0 = np.asarray(x0, float).reshape(self.n)
         d0 = np.asarray(d0, float)
@@ -273,6 +338,8 @@ class NonlinearCeiling:
         opti.set_value(self._d0, d0)
         self._set_margin(self.margin)
         guesses = [warm] if warm is not None else []
+        if carried is not None:  # flown as it is, after IPOPT from warm (or before), before the cold guesses
+            guesses.insert(0 if carried_first else len(guesses), "carried")
         for g in self.guesses:
             if g == "line":
                 t = np.linspace(1.0, 0.0, self.K + 1)[:, None]
@@ -283,6 +350,21 @@ class NonlinearCeiling:
                 guesses.append(self._warm)
         attempts, best, gave_up, outside = [], math.inf, False, None
         for w in guesses:
+            if isinstance(w, str):
+                Xc, Dc = (np.asarray(v, float) for v in carried)
+                if Xc.shape != (self.K + 1, self.n) or Dc.shape != (self.K + 1, 2):
+                    raise ValueError(f"carried plan of shapes {Xc.shape}, {Dc.shape}; this ceiling's knots need "
+                                     f"({self.K + 1}, {self.n}) and ({self.K + 1}, 2) (NonlinearCeiling.carry)")
+                if not self._admissible(Dc, d0):
+                    attempts.append("carried: not admissible")
+                    continue
+                how, excess = self.reflown(x0, Dc, Xc)
+                if excess <= REFLOWN_TOL:
+                    attempts.append("carried: certified")
+                    self._warm = (Xc, Dc)
+                    return Answer(True, "recoverable", Dc, Xc, excess, None, tuple(attempts), how, "carried")
+                attempts.append("carried: left the constraints")
+                continue
             status, Xs, Ds, viol = self._one(x0, d0, w)
             attempts.append(status)
             if status == "Maximum_Iterations_Exceeded" and Xs is not None and viol < CONTINUE_BELOW:
@@ -297,7 +379,7 @@ class NonlinearCeiling:
             how, excess = self.reflown(x0, Ds, Xs)
             if excess <= REFLOWN_TOL:
                 self._warm = (Xs, Ds)
-                return Answer(True, "recoverable", Ds, Xs, excess, viol, tuple(attempts), how)
+                return Answer(True, "recoverable", Ds, Xs, excess, viol, tuple(attempts), how, "solved")
             outside = Answer(False, "reflown_outside", Ds, Xs, excess, viol, tuple(attempts), how)
         if outside is not None:
             # a plan the transcription keeps but the env's stepper does not: it rides a constraint
@@ -310,10 +392,17 @@ class NonlinearCeiling:
                 how, excess = self.reflown(x0, Ds, Xs)
                 if excess <= REFLOWN_TOL:
                     self._warm = (Xs, Ds)
-                    return Answer(True, "recoverable", Ds, Xs, excess, viol, tuple(attempts), how)
+                    return Answer(True, "recoverable", Ds, Xs, excess, viol, tuple(attempts), how, "solved")
             outside.attempts = tuple(attempts)
             return outside
         return Answer(False, "gave_up" if gave_up else "infeasible", violation=best, attempts=tuple(attempts))
+
+    def _admissible(self, D, d0) -> bool:
+        """Whether knot deflections (K + 1, 2) are the actuators': from ``d0``, |δ| within the limit,
+        ramps within the rate (a carried plan is flown only if it is)."""
+        tol = 1e-9
+        return bool(np.all(np.abs(D[0] - np.asarray(d0, float)) <= tol) and np.all(np.abs(D) <= self._dmax + tol)
+                    and np.all(np.abs(np.diff(D, axis=0)) <= self._rate + tol))
 
     def _set_margin(self, margin):
         self._margin_now = (float(margin[0]), float(margin[1]))
@@ -331,29 +420,41 @@ class NonlinearCeiling:
     # ------------------------------------------------------------------ the certificate
     def reflown(self, x0, deflections, states=None, dt: float = 0.02) -> tuple:
         """Fly a plan with the production Stepper at ``dt``: open loop (the deflection ramps between
-        knots), then, if that leaves the constraints, with the tracking feedback δ = D(t) +
-        K (x_plan(t) − x) (``lqr-bryson``'s gain, x_plan linear between knots; δ held within its
-        limit and rate) that a real recovery would fly. Returns (``"open_loop"`` or ``"tracked"``,
-        worst excess, rad or rad/s): any admissible flight that keeps the constraints is a
-        certificate, whatever made its deflections."""
+        knots); if that leaves the constraints, with the tracking feedback δ = D(t) + K (x_plan − x)
+        (``lqr-bryson``'s gain; δ held within its limit and rate) that a real recovery would fly,
+        first corrected at the knots only (the correction held between them), then corrected every
+        step (x_plan the plan's own deflections flown from its last knot: a controller at the env's
+        control period). Returns
+        (``"open_loop"``, ``"tracked"`` or ``"tracked_step"``, worst excess, rad or rad/s; of the
+        last flight tried): any admissible flight that keeps the constraints is a certificate,
+        whatever made its deflections. An unstable plant amplifies the transcription's
+        integration error over a long open-loop plan, so that a long plan is flyable only with
+        feedback."""
         e = self.reflown_excess(x0, deflections, dt)
         if e <= REFLOWN_TOL or states is None:
             return "open_loop", e
-        return "tracked", min(e, self.reflown_excess(x0, deflections, dt, states))
+        e = min(e, self.reflown_excess(x0, deflections, dt, states))
+        if e <= REFLOWN_TOL:
+            return "tracked", e
+        return "tracked_step", min(e, self.reflown_excess(x0, deflections, dt, states, track="step"))
 
     def reflown_excess(self, x0: np.ndarray, deflections: np.ndarray, dt: float = 0.02,
-                       states: np.ndarray | None = None) -> float:
+                       states: np.ndarray | None = None, track: str = "knot") -> float:
         """Fly the deflection history (ramps between knots) with the production Stepper at ``dt``,
-        with the tracking feedback toward ``states`` (the plan's knots) if given (:meth:`reflown`):
-        the worst excess over the constraint set (all samples) and over the recovery box (samples
-        from T on), rad or rad/s (≤ 0: the answer holds on the plant as flown; inf if it leaves the
+        with the tracking feedback toward ``states`` (the plan's knots) if given (:meth:`reflown`;
+        ``track`` ``"knot"``: corrected at the knots, ``"step"``: every step): the worst excess over
+        the constraint set (all samples) and over the recovery box (the best stay of
+        ``RECOVERY["hold_s"]`` that begins by T: the env's success criterion, the box held for the
+        hold), rad or rad/s (≤ 0: the answer holds on the plant as flown; inf if it leaves the
         nonlinear tables)."""
+        if track not in ("knot", "step"):
+            raise ValueError(f"track = {track!r}; allowed: 'knot', 'step'")
         stepper = self.dyn.stepper(dt)
         sub = int(round(self.h / dt))
         if abs(sub * dt - self.h) > 1e-9 * self.h:
             raise ValueError(f"knot_s = {self.h} s must be a whole number of re-flight steps dt = {dt} s "
                              "(the plan is flown step by step as the env would)")
-        x, worst = np.asarray(x0, float)[None], -math.inf
+        x, worst, box = np.asarray(x0, float)[None], -math.inf, []
         dmax, rate = self._dmax, math.radians(RATE_MAX_DPS) * dt
         u = np.asarray(deflections[0], float)
         for k in range(self.K):
@@ -361,47 +462,78 @@ class NonlinearCeiling:
                 f = (j + 1) / sub
                 plan = deflections[k] + (deflections[k + 1] - deflections[k]) * f
                 if states is not None:
-                    if j == 0:  # the plan's states are known at the knots: correct from there
+                    if track == "step":
+                        # the plan's state now: its own flight from its last knot (the lag rows are
+                        # too fast for a line between knots, and their gain is large)
+                        if j == 0:
+                            ref = np.asarray(states[k], float)[None]
+                        corr = self._Kfb @ (ref[0] - x[0])
+                    elif j == 0:  # the plan's states are known at the knots: correct from there
                         corr = self._Kfb @ (states[k] - x[0])
                     want = plan + corr
                     u1 = np.clip(u + np.clip(want - u, -rate, rate), -dmax, dmax)
                 else:
                     u1 = plan
                 try:
-                    x = stepper.step(x, u[None], u1[None])
+                    if track == "step" and states is not None:
+                        prev = deflections[k] + (deflections[k + 1] - deflections[k]) * (j / sub)
+                        both = stepper.step(np.vstack([x, ref]), np.vstack([u, prev]), np.vstack([u1, plan]))
+                        x, ref = both[:1], both[1:]
+                    else:
+                        x = stepper.step(x, u[None], u1[None])
                 except SideslipRangeError:  # left the tables between knots: not a flight the plant has
                     return math.inf
                 u = u1
                 worst = max(worst, float((np.abs(x[0, :4]) - self._box).max()))
-                if k + f >= self.k_box - 1e-9:
-                    worst = max(worst, float((np.abs(x[0, :3]) - self._rec).max()))
-        return worst
+                box.append(float((np.abs(x[0, :3]) - self._rec).max()))
+        # the env's success: the box held for the hold, from a sample at or before T (the
+        # transcription asks for the stay to begin at T exactly, a stricter plan of the same answer)
+        L = (self.K - self.k_box) * sub + 1
+        held = np.lib.stride_tricks.sliding_window_view(np.asarray(box), L).max(axis=1)
+        return max(worst, float(held[:self.k_box * sub].min()))
 
 
-def start_share(ceiling: NonlinearCeiling, starts: np.ndarray, progress: bool = True) -> dict:
+def start_share(ceiling: NonlinearCeiling, starts: np.ndarray, progress: bool = True, from_answers=None,
+                from_knot_s: float | None = None, answers: list | None = None, carried_first: bool = False) -> dict:
     """Recoverable share of ``starts`` (M, n): counts per :data:`STATUSES`, IPOPT's return statuses
-    over all attempts, how the certified plans were flown, and per start its status and least
-    violation (units of the limits)."""
+    over all attempts, how the certified plans were flown and where they came from, and per start
+    its status and least violation (units of the limits).
+
+    ``from_answers``: answers (M,) of another transcription of the same starts (``from_knot_s`` its
+    knot spacing, s): each certified one's plan is carried onto this ceiling's knots
+    (:meth:`NonlinearCeiling.carry`) as the warm start and the carried flight of :meth:`~NonlinearCeiling.solve`
+    (flown first with ``carried_first``).
+    ``answers``: a list the :class:`Answer` objects are appended to."""
     from tqdm import tqdm
 
-    answers = [ceiling.solve(x0) for x0 in tqdm(starts, desc=f"START draws ({ceiling.constraints})",
-                                                disable=not progress)]
-    return share_json(answers)
+    out = []
+    for i, x0 in enumerate(tqdm(starts, desc=f"START draws ({ceiling.constraints}, T {ceiling.T:g} s, knot "
+                                               f"{ceiling.h:g} s)", disable=not progress)):
+        a = from_answers[i] if from_answers is not None else None
+        if a is not None and a.recoverable:
+            w = ceiling.carry(a.states, a.deflections, from_knot_s)
+            out.append(ceiling.solve(x0, warm=w, carried=w, carried_first=carried_first))
+        else:
+            out.append(ceiling.solve(x0))
+    if answers is not None:
+        answers.extend(out)
+    return share_json(out)
 
 
 def share_json(answers) -> dict:
     """The JSON record of a list of :class:`Answer` (:func:`start_share`)."""
     ok = [a.recoverable for a in answers]
-    ipopt, flown = {}, {}
+    ipopt, flown, plan = {}, {}, {}
     for a in answers:
         for s in a.attempts:
             ipopt[s] = ipopt.get(s, 0) + 1
         if a.recoverable:
             flown[a.reflown] = flown.get(a.reflown, 0) + 1
+            plan[a.plan] = plan.get(a.plan, 0) + 1
     excess = [a.reflown_excess for a in answers if a.recoverable]
     return {"n": len(answers), "recoverable": int(sum(ok)), "share": float(np.mean(ok)) if ok else float("nan"),
             "status": {s: sum(a.status == s for a in answers) for s in STATUSES},
-            "ipopt_status": ipopt, "certified_by": flown, "recoverable_mask": [bool(v) for v in ok],
+            "ipopt_status": ipopt, "certified_by": flown, "plan": plan, "recoverable_mask": [bool(v) for v in ok],
             "answer": [a.status for a in answers],
             "violation": [None if a.violation is None or not math.isfinite(a.violation) else round(a.violation, 6)
                           for a in answers],
@@ -409,16 +541,19 @@ def share_json(answers) -> dict:
 
 
 def ray_extent(ceiling: NonlinearCeiling, direction: np.ndarray, s_max: float, tol: float = 0.02,
-               bracket: bool = False):
-    """Largest s in [0, s_max] with s·direction (n,) recoverable, by bisection (relative ``tol``),
-    warm-started from the last feasible answer; 0 if even the first probe fails. Assumes the
+               bracket: bool = False, lo: float = 0.0, warm: tuple | None = None):
+    """Largest s in [lo, s_max] with s·direction (n,) recoverable, by bisection (relative ``tol``),
+    warm-started from the last feasible answer; ``lo`` if even the first probe fails. Assumes the
     recoverable set is star-shaped about trim along the ray (bisection finds one boundary).
     With ``bracket``: ``(lo, hi, solves)``, the extent, the smallest probe found not recoverable
-    (None when s_max itself is) and the number of problems solved."""
-    lo, hi, solves = 0.0, float(s_max), 1
-    if ceiling.solve(hi * direction).recoverable:
+    (None when s_max itself is) and the number of problems solved.
+
+    ``lo`` > 0 with ``warm`` (the plan certified at ``lo``·direction on this ceiling's knots): a
+    bisection above a known recoverable probe (e.g. a coarser transcription's extent, re-solved
+    with finer knots), warm-started from that plan."""
+    lo, hi, solves = float(lo), float(s_max), 1
+    if ceiling.solve(hi * direction, warm=warm).recoverable:
         return (hi, None, solves) if bracket else hi
-    warm = None
     while hi - lo > tol * s_max:
         mid = 0.5 * (lo + hi)
         a = ceiling.solve(mid * direction, warm=warm)
