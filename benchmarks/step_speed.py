@@ -43,6 +43,7 @@ import numpy as np
 
 import highalpha_env  # noqa: F401  (registers the env)
 from highalpha_env.aero import MODELS
+from highalpha_env.dynamics import Stepper
 from highalpha_env.env import BatchedLatDir, sample_initial_states
 
 TARGETS = {"vector_linear_vs_cartpole_vector": 1.0, "vector_nonlinear_vs_cartpole_vector": 3.0,
@@ -197,6 +198,12 @@ def main(argv=None):
                 gym.make_vec("HighAlphaLatDir-v0", num_envs=N, vectorization_mode="vector_entry_point", model=model),
                 acts)
             steppers[model + "_sb3"], ends[model + "_sb3"] = vec_stepper(HighAlphaSB3VecEnv(N, model=model), acts)
+        # the same nonlinear vector env with the NumPy step in place of the compiled kernel (side by side)
+        venv = gym.make_vec("HighAlphaLatDir-v0", num_envs=N, vectorization_mode="vector_entry_point", model="nonlinear")
+        core = venv.unwrapped.core
+        kernel_used = core.stepper.kernel
+        core.stepper = Stepper(core.dyn, core.dt, kernel="numpy")
+        steppers["nonlinear_numpy_vector"], ends["nonlinear_numpy_vector"] = vec_stepper(venv, acts)
     if args.only in ("all", "single"):
         # separate instances for the wrapped and unwrapped runs (they would share one state)
         runners["cartpole"] = env_runner(gym.make("CartPole-v1"), [0, 1, 1, 0], args.steps)
@@ -234,6 +241,14 @@ def main(argv=None):
                 "episode_ends_per_step": float(np.mean(ends[model + "_vector"])),
                 "sb3_ns_per_row_step": med[model + "_sb3"],
                 "sb3_ratio_to_cartpole_vector": ratio(t[model + "_sb3"], t["cartpole_vector"])}
+        vec["models"]["nonlinear"]["stepper_kernel"] = kernel_used
+        t_np = t["nonlinear_numpy_vector"]
+        vec["nonlinear_numpy_step"] = {
+            "stepper_kernel": "numpy", "vector_ns_per_row_step": med["nonlinear_numpy_vector"],
+            "vector_ratio_to_cartpole_vector": ratio(t_np, t["cartpole_vector"]),
+            "vector_ratio_per_round": [x / y for x, y in zip(t_np, t["cartpole_vector"])],
+            "episode_ends_per_step": float(np.mean(ends["nonlinear_numpy_vector"])),
+            "ratio_to_kernel": ratio(t_np, t["nonlinear_vector"])}
         out["vector"] = vec
         vm = vec["models"]
         lin = max(vm[k]["vector_ratio_to_cartpole_vector"] for k in ("unsteady", "derivative"))
@@ -265,6 +280,10 @@ def main(argv=None):
                   f"{m['vector_ratio_to_cartpole_vector']:.2f} × CartPoleVectorEnv "
                   f"({m['episode_ends_per_step']:.1f} episode ends per step); SB3 VecEnv "
                   f"{m['sb3_ns_per_row_step']:5.0f} ns = {m['sb3_ratio_to_cartpole_vector']:.2f} ×")
+        m = v["nonlinear_numpy_step"]
+        print(f"nonlinear with the NumPy step (the kernel is {v['models']['nonlinear']['stepper_kernel']}): "
+              f"{m['vector_ns_per_row_step']:5.0f} ns = {m['vector_ratio_to_cartpole_vector']:.2f} × "
+              f"CartPoleVectorEnv, {m['ratio_to_kernel']:.2f} × the kernel's")
     if "single" in out:
         sg = out["single"]
         print(f"CartPole-v1: {sg['cartpole_us']:.1f} µs/step through gym.make, {sg['cartpole_unwrapped_us']:.1f} unwrapped")

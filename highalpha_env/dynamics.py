@@ -347,9 +347,10 @@ class LateralDynamics:
         """
         return foh_discretize(self.A, self.B, dt)
 
-    def stepper(self, dt: float) -> "Stepper":
-        """A batched one-period integrator: exact (FOH/ZOH) for linear models, RK4 (sub-stepped where stiff) for nonlinear."""
-        return Stepper(self, dt)
+    def stepper(self, dt: float, kernel: str = "auto") -> "Stepper":
+        """A batched one-period integrator: exact (FOH/ZOH) for linear models, RK4 (sub-stepped where stiff) for nonlinear
+        (``kernel``: see :class:`Stepper`)."""
+        return Stepper(self, dt, kernel)
 
 
 class StiffnessError(ValueError):
@@ -402,14 +403,24 @@ class Stepper:
 
     LAMBDA_DT = 1.0  # largest |λ| h of a lag row RK4 is used at (see the class docstring)
     MAX_SUBSTEPS = 64
+    KERNELS = ("auto", "numba", "numpy")
 
-    def __init__(self, dyn: LateralDynamics, dt: float):
+    def __init__(self, dyn: LateralDynamics, dt: float, kernel: str = "auto"):
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt = {dt} s must be finite and > 0")
+        if kernel not in self.KERNELS:
+            raise ValueError(f"kernel = {kernel!r}: allowed {', '.join(map(repr, self.KERNELS))}")
         self.dyn, self.dt = dyn, float(dt)
         self.nonlinear = bool(dyn._nl)
+        #: "numba" where the nonlinear period runs in the compiled kernel, else "numpy" (linear models:
+        #: one matrix product, always "numpy")
+        self.kernel = "numpy"
+        self._kernel_args = None
         n = self._n = dyn.n
         if not self.nonlinear:
+            if kernel == "numba":
+                raise ValueError(f"kernel = 'numba' is for the nonlinear model; the {dyn.aero.name} model's step "
+                                 "is one exact matrix product (use kernel='auto' or 'numpy')")
             Phi, G0_, G1 = dyn.discretize(dt)
             M = np.zeros((n + 4, n + 2))  # [x | u0 | u1] @ M = [Φx + Γ0 u0 + Γ1 u1 | u1]
             M[:n, :n], M[n:n + 2, :n], M[n + 2:, :n] = Phi.T, G0_.T, G1.T
@@ -434,6 +445,27 @@ class Stepper:
             self._n_feat = len(self._att) + 2
             self._scratch = None  # (S, K, tmp) of the last batch size, reused (see _advance)
             self.last_substeps = 1  # sub-steps the last step needed on its stiffest rows (1: none)
+            if kernel != "numpy":
+                self._kernel_args = self._compiled_kernel_args(kernel == "numba")
+                if self._kernel_args is not None:
+                    self.kernel = "numba"
+
+    def _compiled_kernel_args(self, required: bool):
+        """The constants of :func:`highalpha_env.stepper_kernel.advance` for this model, or None
+        where the kernel is not importable (Numba absent) or does not apply (``required``: raise)."""
+        from . import stepper_kernel as sk
+        P = sk.pack_lags(self.dyn._nl_stacked) if sk.AVAILABLE else None
+        if P is None:
+            if required:
+                raise ValueError("kernel = 'numba' needs the numba package and lag tables the kernel covers "
+                                 + ("(a hysteresis band with band1 > band2 is not covered)" if sk.AVAILABLE
+                                    else "(numba is not importable: pip install numba)") + "; use kernel='numpy'")
+            return None
+        dyn, n = self.dyn, self._n
+        W = np.ascontiguousarray(self._M_rigid[:n + 2])  # [x | u] rows of the rigid-body product
+        G = np.zeros((len(dyn._nl), 4)) if dyn._G is None else np.ascontiguousarray(dyn._G[:, :4])
+        return (sk.advance, W, P, G, float(dyn._hat), 2.0 * dyn._kin_gravity, float(dyn._kin_tan),
+                float(dyn._beta_max), self.dt, float(self.LAMBDA_DT), int(self.MAX_SUBSTEPS))
 
     def step(self, x: np.ndarray, u0: np.ndarray, u1: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
@@ -454,6 +486,14 @@ class Stepper:
         """
         if not self.nonlinear:
             return np.matmul(z, self._M, out=out)
+        if self._kernel_args is not None:
+            kern, *args = self._kernel_args
+            flagged, m_max = kern(z, out, *args)
+            if not flagged:
+                self.last_substeps = m_max
+                return out
+            # a row the NumPy path may refuse (a stage past the tables, too stiff, NaN): it decides
+            # for the whole batch, raising its own error or returning its numbers
         n, N = self._n, len(z)
         x, u0, u1 = z[:, :n], z[:, n:n + 2], z[:, n + 2:]
         if self._scratch is None or self._scratch[2].shape[0] != N:
