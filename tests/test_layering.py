@@ -34,7 +34,7 @@ LAYERS = {
     "highalpha_env.aircraft": 0, "highalpha_env.actuators": 0, "highalpha_env.delay": 0,
     "highalpha_env.turbulence": 0, "highalpha_env.policy": 0, "highalpha_env.paper": 0,
     "highalpha_env.aero": 1, "highalpha_env.param_scale": 1,
-    "highalpha_env.dynamics": 2, "highalpha_env.nonlinear_rhs": 2,
+    "highalpha_env.dynamics": 2, "highalpha_env.nonlinear_rhs": 2, "highalpha_env.stepper_kernel": 2,
     "highalpha_env.env": 3, "highalpha_env.task": 3, "highalpha_env.components": 3,
     "highalpha_env.vector_env": 4, "highalpha_env.rollout": 4, "highalpha_env.recording": 4,
     "highalpha_env.analysis": 5,

@@ -12,6 +12,10 @@ comparison is of one period: flown freely side by side, the two drift apart by r
 differences amplified near the hysteresis folds (measured up to 3e-12 in 3 s at 35°), which says
 nothing about the step. A speed-up that changed any term, stage, weight, the sub-step rule or
 which rows it applies to moves a period's result by ≳ 1e-9; rounding-order differences are ~1e-15.
+
+Both of the Stepper's implementations are held to the reference, period by period from the same
+state: the NumPy one (``kernel="numpy"``) and the compiled Numba kernel
+(``highalpha_env.stepper_kernel``, what ``kernel="auto"`` uses where Numba is importable).
 """
 
 import math
@@ -20,7 +24,8 @@ import numpy as np
 import pytest
 
 from highalpha_env.actuators import Actuators
-from highalpha_env.dynamics import LateralDynamics, Stepper
+from highalpha_env import stepper_kernel
+from highalpha_env.dynamics import LateralDynamics, SideslipRangeError, Stepper, StiffnessError
 from highalpha_env.nonlinear_rhs import RhsData, rhs_numpy
 from highalpha_env.task import departed
 
@@ -71,21 +76,28 @@ def _reference_step(dyn, data, x, u0, u1):
 def test_fast_nonlinear_step_flies_the_reference_trajectories(ac, alpha):
     """64 rows × 150 periods under random rate-limited commands at α0 = 30, 35 (the hysteresis
     folds) and 40° (the k3 band): every period of the Stepper's trajectories equals the
-    reference's from the same state to 1e-12 relative, sub-stepped rows included; rows freeze
+    reference's from the same state to 1e-12 relative, sub-stepped rows included, for the NumPy
+    step and (where Numba is importable) the compiled kernel from the same state; rows freeze
     when they depart (as in the env)."""
     dyn = LateralDynamics(ac, "nonlinear", alpha)
     data = RhsData.of(dyn)
-    step = dyn.stepper(DT)
+    step = dyn.stepper(DT, kernel="numpy")
+    compiled = dyn.stepper(DT, kernel="numba") if stepper_kernel.AVAILABLE else None
     act = Actuators.from_aircraft(dyn.aircraft)
     rng = np.random.default_rng(int(alpha * 10))
     x = _starts(dyn, rng)
     d = np.zeros((ROWS, 2))
     live = ~departed(x)
-    worst, substeps, flown = 0.0, 1, 0
+    worst, worst_compiled, substeps, flown = 0.0, 0.0, 1, 0
     for _ in range(STEPS):
         d1 = act.step(d, np.radians(20.0) * rng.uniform(-1.0, 1.0, (ROWS, 2)), DT)
         xr = x.copy()
         xr[live], m = _reference_step(dyn, data, x[live], d[live], d1[live])
+        if compiled is not None:
+            xc = x.copy()
+            xc[live] = compiled.step(x[live], d[live], d1[live])
+            assert compiled.last_substeps == m, "the kernel sub-steps as the rule says"
+            worst_compiled = max(worst_compiled, float((np.abs(xc - xr) / (np.abs(xr) + 1e-3 * SCALE)).max()))
         x = x.copy()
         x[live] = step.step(x[live], d[live], d1[live])
         substeps = max(substeps, m, step.last_substeps)
@@ -95,6 +107,47 @@ def test_fast_nonlinear_step_flies_the_reference_trajectories(ac, alpha):
         live &= ~departed(x)
         d = d1
     assert worst <= RTOL, f"max relative deviation {worst:.3g}"
+    assert worst_compiled <= RTOL, f"compiled kernel: max relative deviation {worst_compiled:.3g}"
     assert flown >= ROWS * STEPS // 3, "most row-steps flown (the batch is a test of flight, not of departure)"
     if alpha < 36.0:
         assert substeps > 1, "the stiff starts exercise the sub-steps"
+
+
+@pytest.mark.skipif(not stepper_kernel.AVAILABLE, reason="numba is not installed")
+def test_compiled_kernel_refuses_what_the_numpy_step_refuses(ac):
+    """Where the NumPy step raises — a stage's sideslip beyond the tables, a row too stiff for
+    MAX_SUBSTEPS — the compiled kernel raises the same error with the same message (it hands the
+    batch to the NumPy step), and a NaN state comes out as the NumPy step's result does."""
+    dyn = LateralDynamics(ac, "nonlinear", 35.0)
+    ref, fast = dyn.stepper(DT, kernel="numpy"), dyn.stepper(DT)
+    assert fast.kernel == "numba" and ref.kernel == "numpy"
+    x = _starts(dyn, np.random.default_rng(3))[:4]
+    u = np.zeros((4, 2))
+    beyond = x.copy()
+    beyond[2, 0] = np.radians(29.99)  # inside at the start, outside at a later stage
+    beyond[2, 1] = np.radians(200.0)
+    errors = []
+    for step in (ref, fast):
+        with pytest.raises(SideslipRangeError) as e:
+            step.step(beyond, u, u)
+        errors.append(str(e.value))
+    assert errors[0] == errors[1] and "row 2" in errors[0]
+    stiff = x.copy()
+    stiff[1, 4] = 3.0  # a lag state far from its static curve: |lambda| dt past 64
+    errors = []
+    for step in (ref, fast):
+        with pytest.raises(StiffnessError) as e:
+            step.step(stiff, u, u)
+        errors.append(str(e.value))
+    assert errors[0] == errors[1] and "row 1" in errors[0]
+    bad = x.copy()
+    bad[0, 2] = np.nan
+    np.testing.assert_array_equal(np.isnan(fast.step(bad, u, u)), np.isnan(ref.step(bad, u, u)))
+
+
+def test_kernel_choice_is_checked(ac):
+    """An unknown kernel name, or the compiled kernel asked of a linear model, is refused by name."""
+    with pytest.raises(ValueError, match="allowed 'auto', 'numba', 'numpy'"):
+        LateralDynamics(ac, "nonlinear", 40.0).stepper(DT, kernel="fortran")
+    with pytest.raises(ValueError, match="for the nonlinear model"):
+        LateralDynamics(ac, "unsteady", 40.0).stepper(DT, kernel="numba")
