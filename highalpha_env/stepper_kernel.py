@@ -79,8 +79,21 @@ def pack_lags(lag_set) -> np.ndarray | None:
     return P
 
 
-def _jit(f):
-    return numba.njit(cache=True, error_model="numpy", nogil=True)(f) if AVAILABLE else f
+def _jit(f=None, signature=None):
+    """``numba.njit`` with the options of this module (the identity without Numba): cached on disk,
+    NumPy's division semantics (no zero-division checks in the loops)."""
+    if f is None:
+        return lambda g: _jit(g, signature)
+    if not AVAILABLE:
+        return f
+    opts = dict(cache=True, error_model="numpy", nogil=True)
+    return numba.njit(signature, **opts)(f) if signature else numba.njit(**opts)(f)
+
+
+# One explicit signature for the entry point: z and out in any memory order (the Stepper's are
+# column-major, a single row is both; each layout would otherwise be compiled on its own).
+_ADVANCE_SIGNATURE = ("UniTuple(int64, 2)(float64[:, :], float64[:, :], float64[:, ::1], float64[:, ::1], "
+                      "float64[:, ::1], float64, float64, float64, float64, float64, float64, int64)")
 
 
 @_jit
@@ -286,7 +299,7 @@ def _rk4(X, U0, U1, h, OUT, S, UM, K, T, D, Dtmp, W, P, G, hat, kin2g, kin_tan, 
     return inside
 
 
-@_jit
+@_jit(signature=_ADVANCE_SIGNATURE)
 def advance(z, out, W, P, G, hat, kin2g, kin_tan, beta_max, dt, lam_dt, max_sub):
     """One control period of every row: ``out[:, :n] = x1``, ``out[:, n:] = u1`` from ``z = [x | u0 | u1]``.
 
