@@ -16,6 +16,21 @@ on a machine shared with other jobs, where the process is descheduled for whole
 milliseconds, this is what keeps the ratios steady. Targets: ≤ 1.0 × CartPoleVectorEnv for
 the linear models, ≤ 3 × for the nonlinear one.
 
+The nonlinear row is the env as it runs by default: its :class:`~highalpha_env.dynamics.Stepper`
+uses the compiled kernel (:mod:`highalpha_env.stepper_kernel`, ``"stepper_kernel": "numba"``)
+where Numba is importable. The same env with the NumPy step (``Stepper(..., kernel="numpy")``)
+takes turns with the others as ``"nonlinear_numpy_step"``, so that both figures come from one
+run. What sets them (ratios to ``CartPoleVectorEnv`` at N = 1 024, measured side by side):
+
+* the env's own code (actuators, reward, departure and recovery tests, autoreset) ≈ 1 ×: the
+  linear models' whole step, and a floor for the nonlinear one;
+* the NumPy step ≈ 3 × on top (nonlinear ≈ 4 × in all): about 55 NumPy calls per RK4 stage, each
+  with a fixed cost that at N = 1 024 outweighs its arithmetic, plus 12 transcendental passes
+  (tanh, sin, sqrt per stage) — the fused, in-place evaluation is already at that count;
+* the compiled kernel ≈ 1 × on top (nonlinear ≈ 2 × in all): the same period row by row in SIMD
+  loops; about two thirds of what is left are the scalar ``tanh`` and ``sin`` calls of libm
+  (Numba from PyPI has no vector math library), the rest the arithmetic of eq. (15).
+
 **Single** (as before): µs per ``env.step`` of ``gym.make`` envs and of ``env.unwrapped``
 against CartPole-v1 measured the same way (``--steps`` calls, cyclic actions, resets
 excluded), the bare ``BatchedLatDir`` per row and step on ``--batch`` rows (a region map)

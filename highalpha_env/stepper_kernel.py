@@ -273,25 +273,33 @@ def _stage(S, U, K, T, D, W, P, G, hat, kin2g, kin_tan, beta_max):
 def _rk4(X, U0, U1, h, OUT, S, UM, K, T, D, Dtmp, W, P, G, hat, kin2g, kin_tan, beta_max):
     """One classical RK4 step of ``h`` s from ``X`` (n, N), inputs ramping ``U0`` → ``U1`` (2, N), into
     ``OUT`` (n, N); ΔC of the first stage into ``D`` (L, N). Returns the rows × stages whose |β|
-    was within ``beta_max`` (4 N: all)."""
+    was within ``beta_max`` (4 N: all). (One call site of :func:`_stage`, so that it is compiled
+    once, not inlined four times.)"""
     n, N = X.shape
-    half = 0.5 * h
-    inside = _stage(X, U0, K[0], T, D, W, P, G, hat, kin2g, kin_tan, beta_max)
-    for c in range(2):
-        for r in range(N):
-            UM[c, r] = (U0[c, r] + U1[c, r]) * 0.5
-    for j in range(n):
-        for r in range(N):
-            S[j, r] = X[j, r] + K[0, j, r] * half
-    inside += _stage(S, UM, K[1], T, Dtmp, W, P, G, hat, kin2g, kin_tan, beta_max)
-    for j in range(n):
-        for r in range(N):
-            S[j, r] = X[j, r] + K[1, j, r] * half
-    inside += _stage(S, UM, K[2], T, Dtmp, W, P, G, hat, kin2g, kin_tan, beta_max)
-    for j in range(n):
-        for r in range(N):
-            S[j, r] = X[j, r] + K[2, j, r] * h
-    inside += _stage(S, U1, K[3], T, Dtmp, W, P, G, hat, kin2g, kin_tan, beta_max)
+    inside = 0
+    for i in range(4):
+        if i == 0:  # stage 1 at x, u0
+            for j in range(n):
+                for r in range(N):
+                    S[j, r] = X[j, r]
+            for c in range(2):
+                for r in range(N):
+                    UM[c, r] = U0[c, r]
+        else:  # stages 2 and 3 at x + (h/2) k, the ramp's middle; stage 4 at x + h k3, its end
+            off = h if i == 3 else 0.5 * h
+            Kp = K[i - 1]
+            for j in range(n):
+                for r in range(N):
+                    S[j, r] = X[j, r] + Kp[j, r] * off
+            if i == 1:
+                for c in range(2):
+                    for r in range(N):
+                        UM[c, r] = (U0[c, r] + U1[c, r]) * 0.5
+            elif i == 3:
+                for c in range(2):
+                    for r in range(N):
+                        UM[c, r] = U1[c, r]
+        inside += _stage(S, UM, K[i], T, D if i == 0 else Dtmp, W, P, G, hat, kin2g, kin_tan, beta_max)
     sixth = h / 6.0
     for j in range(n):
         for r in range(N):
