@@ -32,7 +32,9 @@ nonlinear step.
 
 from __future__ import annotations
 
+import logging
 import math
+import threading
 
 import numpy as np
 
@@ -43,6 +45,14 @@ except ImportError:  # pragma: no cover - exercised where numba is absent
 
 #: Whether the compiled kernel can be used (Numba importable).
 AVAILABLE = numba is not None
+
+# The kernel is compiled when this module is imported (the first nonlinear Stepper): seconds on a
+# new machine or after an edit, a fraction of a second from the cache. Say so if it takes long.
+_NOTICE = threading.Timer(3.0, lambda: logging.getLogger(__name__).warning(
+    "compiling the nonlinear step's kernel (Numba; once per machine and source version, then cached)"))
+_NOTICE.daemon = True
+if AVAILABLE:
+    _NOTICE.start()
 
 # columns of the per-lag parameter table (pack_lags)
 (_BD_SAT, _BETA_D, _CUBIC, _SAT, _HAS_SAT, _TAU1, _DTAU, _PSI1, _PSI2, _K0, _K2, _K3,
@@ -406,3 +416,6 @@ def advance(z, out, W, P, G, hat, kin2g, kin_tan, beta_max, dt, lam_dt, max_sub)
         for r in range(N):
             out[r, n + c] = U1[c, r]
     return flagged, m_max
+
+
+_NOTICE.cancel()
