@@ -399,6 +399,13 @@ class Stepper:
     rigid-body rates from one product ``[x_s | u_s | terms] @ M`` (:meth:`_stage`). The
     results equal the textbook formulas up to the order of floating-point sums (a few ulp;
     ``tests/test_nonlinear_step_reference.py`` compares them with a plain evaluation).
+
+    ``kernel``: where Numba is importable (``"auto"``, the default, or ``"numba"``) the nonlinear
+    period runs instead in one compiled loop over the rows (:mod:`highalpha_env.stepper_kernel`:
+    the same stages, sub-step rule and checks, equal to this path to rounding and held to the same
+    textbook reference); ``"numpy"`` keeps the path above. A batch with a row the kernel cannot
+    decide (a stage past the tables, a row too stiff, NaN) is run by the NumPy path, which raises
+    its usual errors. :attr:`kernel` says which one runs.
     """
 
     LAMBDA_DT = 1.0  # largest |λ| h of a lag row RK4 is used at (see the class docstring)
