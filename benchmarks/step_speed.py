@@ -1,7 +1,8 @@
 """Step speed of HighAlphaLatDir-v0 against gymnasium's CartPole, measured side by side, in one run.
 
     python benchmarks/step_speed.py [--json] [--only all|vector|single] [--repeats 5]
-                                    [--num-envs 1024] [--vec-steps 300] [--steps 20000] [--batch 10201]
+                                    [--num-envs 1024] [--vec-steps 300] [--alpha0 40] [--steps 20000]
+                                    [--batch 10201]
 
 **Vector** (the figure that matters for training): ns per row and step of the
 native vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``, N =
@@ -193,6 +194,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5, help="interleaved rounds (medians are reported)")
     ap.add_argument("--num-envs", type=int, default=1024, help="rows of the vector envs")
     ap.add_argument("--vec-steps", type=int, default=300, help="vector-env steps per measurement")
+    ap.add_argument("--alpha0", type=float, default=40.0,
+                    help="trim angle of attack of the vector envs, deg (30-35: the hysteresis folds, stiff lag rows)")
     ap.add_argument("--steps", type=int, default=20000, help="single-env steps per measurement")
     ap.add_argument("--batch", type=int, default=101 * 101, help="rows of the bare batched core")
     args = ap.parse_args(argv)
@@ -210,11 +213,14 @@ def main(argv=None):
         for model in MODELS:
             acts = [rng.uniform(-1, 1, (N, 2)).astype(np.float32) for _ in range(16)]
             steppers[model + "_vector"], ends[model + "_vector"] = vec_stepper(
-                gym.make_vec("HighAlphaLatDir-v0", num_envs=N, vectorization_mode="vector_entry_point", model=model),
+                gym.make_vec("HighAlphaLatDir-v0", num_envs=N, vectorization_mode="vector_entry_point", model=model,
+                             alpha0=args.alpha0),
                 acts)
-            steppers[model + "_sb3"], ends[model + "_sb3"] = vec_stepper(HighAlphaSB3VecEnv(N, model=model), acts)
+            steppers[model + "_sb3"], ends[model + "_sb3"] = vec_stepper(HighAlphaSB3VecEnv(N, model=model, alpha0=args.alpha0),
+                                                                       acts)
         # the same nonlinear vector env with the NumPy step in place of the compiled kernel (side by side)
-        venv = gym.make_vec("HighAlphaLatDir-v0", num_envs=N, vectorization_mode="vector_entry_point", model="nonlinear")
+        venv = gym.make_vec("HighAlphaLatDir-v0", num_envs=N, vectorization_mode="vector_entry_point", model="nonlinear",
+                            alpha0=args.alpha0)
         core = venv.unwrapped.core
         kernel_used = core.stepper.kernel
         core.stepper = Stepper(core.dyn, core.dt, kernel="numpy")
@@ -244,7 +250,7 @@ def main(argv=None):
            "machine_note": "shared 2-core machine, other jobs running: read the ratios, not the absolute times",
            "targets": TARGETS, "meets": {}}
     if "cartpole_vector" in t:
-        vec = {"num_envs": N, "steps": args.vec_steps, "cartpole_vector_ns_per_row_step": med["cartpole_vector"],
+        vec = {"num_envs": N, "steps": args.vec_steps, "alpha0_deg": args.alpha0, "cartpole_vector_ns_per_row_step": med["cartpole_vector"],
                "cartpole_episode_ends_per_step": float(np.mean(ends["cartpole_vector"])),
                "statistic": "per round: median step time per row; then the median over rounds",
                "models": {}}
