@@ -30,7 +30,10 @@ run. What sets them (ratios to ``CartPoleVectorEnv`` at N = 1 024, measured side
   (tanh, sin, sqrt per stage) — the fused, in-place evaluation is already at that count;
 * the compiled kernel ≈ 1 × on top (nonlinear ≈ 2 × in all): the same period row by row in SIMD
   loops; about two thirds of what is left are the scalar ``tanh`` and ``sin`` calls of libm
-  (Numba from PyPI has no vector math library), the rest the arithmetic of eq. (15).
+  (Numba from PyPI has no vector math library), the rest the arithmetic of eq. (15);
+* at ``--alpha0 35`` (the hysteresis folds: stiff lag rows, a few rows sub-stepped every step)
+  the NumPy step costs twice as much again (nonlinear ≈ 7.5 ×: every group of sub-stepped rows
+  pays the calls of whole RK4 steps), the kernel about the same as at 40°.
 
 **Single** (as before): µs per ``env.step`` of ``gym.make`` envs and of ``env.unwrapped``
 against CartPole-v1 measured the same way (``--steps`` calls, cyclic actions, resets
