@@ -18,12 +18,14 @@ state: the NumPy one (``kernel="numpy"``) and the compiled Numba kernel
 (``highalpha_env.stepper_kernel``, what ``kernel="auto"`` uses where Numba is importable).
 """
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from highalpha_env.actuators import Actuators
+from highalpha_env.aero import NonlinearModel
 from highalpha_env import stepper_kernel
 from highalpha_env.dynamics import LateralDynamics, SideslipRangeError, Stepper, StiffnessError
 from highalpha_env.nonlinear_rhs import RhsData, rhs_numpy
@@ -151,3 +153,35 @@ def test_kernel_choice_is_checked(ac):
         LateralDynamics(ac, "nonlinear", 40.0).stepper(DT, kernel="fortran")
     with pytest.raises(ValueError, match="for the nonlinear model"):
         LateralDynamics(ac, "unsteady", 40.0).stepper(DT, kernel="numba")
+
+
+class _EveryTerm(NonlinearModel):
+    """The delta65 nonlinear model with every term of eq. (6) switched on that its tables leave at
+    zero (constant k0, k2, k3; band k0_b, k2_b; an unsaturated static part with another c₃; a
+    second ψ₁, ψ₂ and C_att correction on C_n): not a physical model, a test of the code paths."""
+
+    def nonlinear_lags(self, alpha_deg):
+        cl, cn = super().nonlinear_lags(alpha_deg)
+        return (dataclasses.replace(cl, k0=0.001, k2=0.5, k3=20.0, k0_band=0.002, k2_band=3.0, k3_band=30.0),
+                dataclasses.replace(cn, sat=math.inf, cubic=1.0, psi1=0.1, psi2=0.3, att_ratio=0.8, k2=-1.0))
+
+
+@pytest.mark.parametrize("kernel", ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
+    not stepper_kernel.AVAILABLE, reason="numba is not installed"))])
+@pytest.mark.parametrize("alpha", [32.5, 40.0])
+def test_every_term_of_eq6_steps_as_the_reference(ac, kernel, alpha):
+    """One period of 64 rows (mixed lag starts, 8 of them banked past 180°) of a model with every
+    term of eq. (6) active equals the textbook reference to 1e-12, sub-steps included: the terms
+    the delta65 tables leave at zero are integrated as written, by either implementation."""
+    dyn = LateralDynamics(aero=_EveryTerm(ac), alpha_deg=alpha)
+    rng = np.random.default_rng(5)
+    x = _starts(dyn, rng)
+    x[:8, 3] = rng.uniform(3.3, 5.0, 8) * rng.choice([-1.0, 1.0], 8)
+    u0 = np.radians(10.0) * rng.uniform(-1.0, 1.0, (ROWS, 2))
+    u1 = u0 + np.radians(1.0) * rng.uniform(-1.0, 1.0, (ROWS, 2))
+    ref, m = _reference_step(dyn, RhsData.of(dyn), x, u0, u1)
+    step = dyn.stepper(DT, kernel=kernel)
+    got = step.step(x, u0, u1)
+    assert step.kernel == kernel and m > 1 and step.last_substeps == m
+    err = float((np.abs(got - ref) / (np.abs(ref) + 1e-3 * SCALE)).max())
+    assert err <= RTOL, f"max relative deviation {err:.3g}"
