@@ -4,8 +4,10 @@ Why: the NumPy step (:meth:`Stepper._rk4 <highalpha_env.dynamics.Stepper>`) eval
 four times per period on whole columns; at the vector env's batch sizes (N ~ 10³) its cost is
 the count of NumPy calls (~55 per stage at a fixed cost each), not the arithmetic. Here the same
 period — classical RK4 along the input ramp, each row sub-stepped by its own ``m = ⌈|λ| dt /
-LAMBDA_DT⌉`` from the lag rows' eigenvalue bound at the period's start — runs row by row in
-machine code, with every intermediate in registers.
+LAMBDA_DT⌉`` from the lag rows' eigenvalue bound at the period's start — runs in machine code,
+each stage as a few loops over the rows (structure of arrays, on buffers of a few kB) that the
+compiler turns into SIMD instructions; the rows of each sub-step count are then integrated as
+one smaller batch, as the NumPy path does.
 
 The formulas are those of :func:`highalpha_env.nonlinear_rhs.lag_rate_hat` (eq. 6 with Fig. 3's
 saturating static part, Fig. 7's τ(|β|) and C_att(|β|), the band terms and the constructed fold
@@ -26,8 +28,9 @@ raises :class:`~highalpha_env.dynamics.SideslipRangeError` or
 A flag costs one NumPy period; a flight that stays in the tables never sees one.
 
 Numba is optional: :data:`AVAILABLE` is False without it and the Stepper keeps the NumPy path.
-The kernel is compiled once per machine (``cache=True``, into ``__pycache__``) at the first
-nonlinear step.
+The kernel is compiled when this module is first imported (by the first nonlinear Stepper), once
+per machine and source version (``cache=True``: into ``__pycache__``, or Numba's user cache
+where the package is read-only); later imports load it from the cache.
 """
 
 from __future__ import annotations
