@@ -27,6 +27,10 @@ raises :class:`~highalpha_env.dynamics.SideslipRangeError` or
 :class:`~highalpha_env.dynamics.StiffnessError` with its usual message (or returns its numbers).
 A flag costs one NumPy period; a flight that stays in the tables never sees one.
 
+A row's result does not depend on the rest of its batch, bit for bit (the SIMD lanes do each
+row's own operations; ``tests/test_nonlinear_step_reference.py``); the NumPy path's depends on
+it at the level of rounding (its matrix products, the batch-wide choice of the sin φ formula).
+
 Numba is optional: :data:`AVAILABLE` is False without it and the Stepper keeps the NumPy path.
 The kernel is compiled when this module is first imported (by the first nonlinear Stepper), once
 per machine and source version (``cache=True``: into ``__pycache__``, or Numba's user cache

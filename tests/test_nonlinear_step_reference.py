@@ -185,3 +185,22 @@ def test_every_term_of_eq6_steps_as_the_reference(ac, kernel, alpha):
     assert step.kernel == kernel and m > 1 and step.last_substeps == m
     err = float((np.abs(got - ref) / (np.abs(ref) + 1e-3 * SCALE)).max())
     assert err <= RTOL, f"max relative deviation {err:.3g}"
+
+
+@pytest.mark.skipif(not stepper_kernel.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("alpha", [30.0, 35.0, 40.0])
+def test_compiled_kernel_row_does_not_depend_on_its_batch(ac, alpha):
+    """With the compiled kernel a row's next state is the same bit for bit whether it is stepped
+    with 63 others (some sub-stepped, some banked past 180°), alone, or in another sub-batch: a
+    vector env's trajectories do not depend on how many envs run or what the others do."""
+    dyn = LateralDynamics(ac, "nonlinear", alpha)
+    rng = np.random.default_rng(2)
+    x = _starts(dyn, rng)
+    x[:4, 3] = 3.5
+    u0 = np.radians(10.0) * rng.uniform(-1.0, 1.0, (ROWS, 2))
+    u1 = u0 + np.radians(1.0) * rng.uniform(-1.0, 1.0, (ROWS, 2))
+    step = dyn.stepper(DT, kernel="numba")
+    full = step.step(x, u0, u1)
+    alone = np.stack([step.step(x[i:i + 1], u0[i:i + 1], u1[i:i + 1])[0] for i in range(ROWS)])
+    np.testing.assert_array_equal(full, alone)
+    np.testing.assert_array_equal(full[5:12], step.step(x[5:12], u0[5:12], u1[5:12]))
