@@ -201,7 +201,7 @@ class NMPCPolicy:
                  solver: str = "rti", rti_iter: int = 1, qpsol: str = "osqp", box_s: float = BOX_S,
                  box_weight=(1.0, 10.0), box_margin: float = 0.05, first_max_iter: int = 300,
                  resolve_slack: float = 1e-3, first: str = "guesses", polish: bool = False, ceiling=None,
-                 estimator: str = "kalman"):
+                 estimator: str = "kalman", reference: str = "flown", plan_margin=(0.03, 0.05)):
         import casadi as ca
 
         u = env_core(core)
@@ -273,13 +273,16 @@ class NMPCPolicy:
         self._x0, self._d0 = opti.parameter(n), opti.parameter(2)
         # the reference the cost tracks (trim, 0, unless first="ceiling": its plan, shifted)
         Xr, Dr = opti.parameter(n, K + 1), opti.parameter(2, K + 1)
+        # the model's offset per block: the plant's flight of the reference minus this
+        # transcription's step along it (0 without a flown reference; module docstring)
+        Cm = opti.parameter(n, K)
         opti.subject_to(X[:, 0] == self._x0)
         opti.subject_to(D[:, 0] == self._d0)
         J = 0
         w1, w2 = self.soft_weight
         for k, h in enumerate(self.steps):
             F = Fs[round(float(h), 12)]
-            opti.subject_to(X[:, k + 1] == F(X[:, k], D[:, k], D[:, k + 1]))
+            opti.subject_to(X[:, k + 1] == F(X[:, k], D[:, k], D[:, k + 1]) + Cm[:, k])
             for i in range(2):
                 if used[i]:
                     opti.subject_to(opti.bounded(-rate[i] * h, D[i, k + 1] - D[i, k], rate[i] * h))
@@ -332,6 +335,13 @@ class NMPCPolicy:
         if first == "ceiling" and not self.box:
             raise ValueError("first='ceiling' plans to the recovery box: it needs terminal='box'")
         self.first, self.polish = first, bool(polish)
+        if reference not in ("flown", "knots"):
+            raise ValueError(f"reference = {reference!r}; allowed: 'flown' (the ceiling's plan flown by the "
+                             "production Stepper, every env step), 'knots' (its knots, states linear between)")
+        self.reference = reference
+        if plan_margin is not None and not (len(plan_margin) == 2 and all(0 <= float(v) < 1 for v in plan_margin)):
+            raise ValueError(f"plan_margin = {plan_margin!r}: None or two fractions in [0, 1) (envelope, box)")
+        self.plan_margin = plan_margin
         self._ceiling = ceiling
         if solver not in ("rti", "ipopt"):
             raise ValueError(f"solver = {solver!r}; allowed: 'rti' (warm decisions by SQP real-time "
@@ -352,8 +362,8 @@ class NMPCPolicy:
             Jsp = self._rti_lin.sparsity_out(2)
             self._rti = ca.conic("nmpc_qp", qpsol, {"h": H.sparsity(), "a": Jsp},
                                  {"error_on_fail": False, "print_time": False,
-                                  **({"osqp": {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6,
-                                               "max_iter": 4000, "polish": False}} if qpsol == "osqp" else {})})
+                                  **({"osqp": {"verbose": False, "eps_abs": 1e-5, "eps_rel": 1e-5,
+                                               "max_iter": 10000, "polish": False}} if qpsol == "osqp" else {})})
             self._rti_iter = int(rti_iter)
         # Opti writes X_0 == x0 as a bound on g: the bounds depend on the parameters
         self._bounds = ca.Function("bounds", [opti.p], [opti.lbg, opti.ubg])
@@ -362,6 +372,7 @@ class NMPCPolicy:
             raise AssertionError(f"unexpected NLP layout: {opti.x.shape[0]} variables")
         self._opti, self._X, self._D, self._S = opti, X, D, S
         self._F_of_block = [Fs[round(float(h), 12)] for h in self.steps]
+        self._Fs = Fs
 
         # warm-start shift: values at t_k + T_d interpolated on the knots (last knot repeated)
         t = np.minimum(self.knot_times + Td, self.knot_times[-1])
@@ -391,7 +402,7 @@ class NMPCPolicy:
         # the cold guess's feedback: the ceiling's full-state lqr-bryson gain (an input the env
         # does not command has its row zeroed)
         self._Kfb = lqr_gain(dyn) * used[:, None]
-        self.stats = {"ceiling": [], "solves": 0, "full_solves": 0, "rti": 0, "resolves": 0, "not_converged": 0, "failed": 0,
+        self.stats = {"ceiling": [], "plan_margin": [], "solves": 0, "full_solves": 0, "rti": 0, "resolves": 0, "not_converged": 0, "failed": 0,
                       "iterations_max": 0,
                       "max_projection": 0.0, "solve_s": []}
         self.reset()
@@ -413,6 +424,7 @@ class NMPCPolicy:
         self._clock = np.zeros(N)
         self._warm = [None] * N
         self._ref = [None] * N
+        self._offset = [None] * N
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """Actions for a batch (N, obs_dim) of observations (or one observation).
@@ -462,6 +474,7 @@ class NMPCPolicy:
             self._phase[r] = 0
             self._warm[r] = None
             self._ref[r] = None
+            self._offset[r] = None
             self._clock[r] = 0.0
         for r in np.flatnonzero(self._phase == 0):
             self._plan0[r] = d[r]
@@ -499,12 +512,40 @@ class NMPCPolicy:
             tc, Xc, Dc = ref
             Xr = np.stack([np.interp(t, tc, Xc[:, i], right=0.0) for i in range(self.n)], 1)
             Dr = np.stack([np.interp(t, tc, Dc[:, i], right=0.0) for i in range(2)], 1)
-        p = [x0, d0, Xr.ravel(), Dr.ravel()]
+        p = [x0, d0, Xr.ravel(), Dr.ravel(), self._offsets(r).ravel()]
         if self.box:
             left = self.box_s - self._clock[r]  # s from now to the row's deadline (shrinking)
             on = self.knot_times[1:] >= left - 1e-9
             p.append(np.where(on, 1.0 - self.box_margin, BOX_OFF))
         return np.concatenate(p)
+
+    def _offset_table(self, Xr, Dr):
+        """Per block length h of the transcription: the offsets C(t_i) = x(t_i + h) − F_h(x(t_i),
+        δ(t_i), δ(t_i + h)) (M, n) along a flown reference sampled every dt (t_i = i·dt; 0 where
+        t_i + h passes its end), F_h this NLP's integrator of a block: added to F_h, the
+        transcription reproduces the plant's flight of the reference exactly."""
+        out, M = {}, len(Xr)
+        for h, F in self._Fs.items():
+            j = int(round(h / self.dt))
+            C = np.zeros((M, self.n))
+            if abs(j * self.dt - h) < 1e-9 and M > j:
+                nxt = np.array(F.map(M - j)(Xr[:-j].T, Dr[:-j].T, Dr[j:].T)).T
+                C[:-j] = Xr[j:] - nxt
+            out[h] = C
+        return out
+
+    def _offsets(self, r):
+        """The model offsets (K, n) of row r's blocks now (:meth:`_offset_table`; 0 without one)."""
+        C = np.zeros((self.K, self.n))
+        tab = self._offset[r]
+        if tab is None:
+            return C
+        i = np.rint((self._clock[r] + self.knot_times[:-1]) / self.dt).astype(int)
+        for k, h in enumerate(self.steps):
+            T = tab.get(round(float(h), 12))
+            if T is not None and i[k] < len(T):
+                C[k] = T[i[k]]
+        return C
 
     def _guesses(self, x0, d0):
         """Cold initial guesses (states (K+1, n), deflections (K+1, 2)): the full-state
@@ -649,13 +690,29 @@ class NMPCPolicy:
         if a.states is None:
             return None, None
         tc = np.arange(c.K + 1) * c.h
-        self._ref[r] = (tc, a.states, a.deflections)
-        Dw = np.stack([np.interp(self.knot_times, tc, a.deflections[:, i]) for i in range(2)], 1)
+        ref = None
+        if self.reference == "flown" and a.recoverable:
+            ref, frac = self._flown(x0, d0, a, c.h)
+            b = self._with_margin(c, x0, d0, a) if ref is not None and self.plan_margin is not None else None
+            if b is not None:
+                rb, fb = self._flown(x0, d0, b, c.h)
+                took = rb is not None and fb < frac
+                self.stats["plan_margin"].append(f"{b.status}, kept {fb:.4f} of the limits vs {frac:.4f}"
+                                                 + ("" if took else " (not taken)"))
+                if took:
+                    ref = rb
+        if ref is None:  # the plan's knots (states linear between them)
+            ref = (tc, a.states, a.deflections)
+        self._ref[r] = ref
+        tr, Xr, Dr = ref
+        if self.reference == "flown" and tr is not tc:
+            self._offset[r] = self._offset_table(Xr, Dr)
+        Dw = np.stack([np.interp(self.knot_times, tr, Dr[:, i]) for i in range(2)], 1)
         Xw = np.empty((self.K + 1, self.n))
         Xw[0] = x0
         for k, F in enumerate(self._F_of_block):
-            j = np.flatnonzero(np.abs(tc - self.knot_times[k + 1]) < 1e-9)
-            Xw[k + 1] = a.states[j[0]] if len(j) else np.array(F(Xw[k], Dw[k], Dw[k + 1])).ravel()
+            j = np.flatnonzero(np.abs(tr - self.knot_times[k + 1]) < 1e-9)
+            Xw[k + 1] = Xr[j[0]] if len(j) else np.array(F(Xw[k], Dw[k], Dw[k + 1])).ravel()
         z0 = self._z0(Xw, Dw, x0, d0)
         p = self._params(r, x0, d0)
         lbg, ubg = (np.array(b).ravel() for b in self._bounds(p))
@@ -663,6 +720,44 @@ class NMPCPolicy:
             return z0, np.zeros(len(lbg))
         z, lam, _ = self._ipopt(self._nlp("cold"), z0, p, lbg, ubg)
         return (z, lam) if np.all(np.isfinite(z)) else (z0, np.zeros(len(lbg)))
+
+    def _flown(self, x0, d0, a, h):
+        """A ceiling plan flown by the plant (:func:`plan_flight`), open loop and with the tracking
+        feedback from its states: the flight that stays farther inside the constraint set, and the
+        largest fraction of a limit it reaches ((t, X, D), fraction), or (None, inf) if both leave
+        the tables."""
+        best, frac = None, math.inf
+        for states in (None, a.states):
+            f = plan_flight(self.dyn, self.dt, x0, d0, a.deflections, h, states)
+            if f is not None:
+                fr = float((np.abs(f[1][:, :4]) / self._xlim).max())
+                if fr < frac:
+                    best, frac = f, fr
+        return best, frac
+
+    def _with_margin(self, c, x0, d0, a):
+        """The ceiling's problem solved once more with the margins ``plan_margin`` (fractions of the
+        envelope and of the box kept in hand at its knots), IPOPT from the plan ``a`` alone: the
+        :class:`Answer` if IPOPT reached a feasible point of the transcription (whether or not the
+        ceiling's re-flight certifies it: the caller compares the flights), else None. The
+        ceiling's own margin (1 % of the envelope) sits on its knots; between them the flight of
+        its plan reaches the limits (module docstring)."""
+        from highalpha_env.analysis.recoverable_nonlinear import FEASIBLE_SLACK
+        if not all(hasattr(c, k) for k in ("margin", "guesses")):
+            return None
+        m = tuple(float(v) for v in self.plan_margin)
+        if all(mi <= ci + 1e-12 for mi, ci in zip(m, c.margin)):
+            return None
+        keep = (c.margin, c.guesses)
+        try:
+            c.margin, c.guesses = m, ()
+            b = c.solve(x0, d0, warm=(a.states, a.deflections))
+        finally:
+            c.margin, c.guesses = keep
+        ok = b.states is not None and b.violation is not None and b.violation <= FEASIBLE_SLACK
+        if not ok:
+            self.stats["plan_margin"].append(b.status)
+        return b if ok else None
 
     def _slack_of(self, z):
         """The largest slack of a plan z: the state limits' (units of the limits) and, with the box,
@@ -691,9 +786,51 @@ class NMPCPolicy:
         self._clock = s[:, -1].copy()
 
 
+def plan_flight(dyn, dt, x0, d0, deflections, h, states=None):
+    """A ceiling plan flown as :meth:`NonlinearCeiling.reflown` certifies it: the production
+    Stepper at ``dt`` along the plan's deflection ramps (``deflections`` (K + 1, 2) rad on knots
+    ``h`` s apart), open loop, or with ``states`` (K + 1, n) the tracking feedback δ = D(t) +
+    K (x_plan(t_k) − x) (``lqr-bryson``'s full-state gain, corrected at each knot, δ held within
+    its limit and rate) with which the ceiling certified a plan the open loop does not keep.
+
+    Returns (t, X, D): times (M,) s, states (M, n) and applied deflections (M, 2) rad at every
+    step, the flight the plant flies from ``x0`` with ``d0`` applied (the same integrator, so a
+    noise-free plant starting there follows it exactly); None if the flight leaves the tables.
+    """
+    from highalpha_env.analysis.recoverable_nonlinear import DEFLECTION_MAX_DEG, RATE_MAX_DPS
+    from highalpha_env.dynamics import SideslipRangeError
+
+    sub = int(round(h / dt))
+    if sub < 1 or abs(sub * dt - h) > 1e-9 * h:
+        raise ValueError(f"the plan's knot spacing {h} s must be a whole number of steps dt = {dt} s")
+    stepper = dyn.stepper(dt)
+    gain = lqr_gain(dyn) if states is not None else None
+    dmax, rate = math.radians(DEFLECTION_MAX_DEG), math.radians(RATE_MAX_DPS) * dt
+    K = len(deflections) - 1
+    X, D = [np.asarray(x0, float)], [np.asarray(d0, float)]
+    x, u = X[0][None], D[0]
+    for k in range(K):
+        for j in range(sub):
+            plan = deflections[k] + (deflections[k + 1] - deflections[k]) * (j + 1) / sub
+            if gain is not None:
+                if j == 0:
+                    corr = gain @ (states[k] - x[0])
+                u1 = np.clip(u + np.clip(plan + corr - u, -rate, rate), -dmax, dmax)
+            else:
+                u1 = plan
+            try:
+                x = stepper.step(x, u[None], u1[None])
+            except SideslipRangeError:
+                return None
+            u = u1
+            X.append(x[0].copy())
+            D.append(np.asarray(u, float).copy())
+    return np.arange(len(X)) * dt, np.array(X), np.array(D)
+
+
 #: The options of the registry's ``nmpc-ceiling``: the nonlinear ceiling's plan as the first
 #: decision, then real-time iterations tracking it (module docstring, "From the ceiling's plan").
-CEILING_OPTIONS = {"terminal": "box", "first": "ceiling", "horizon_s": 3.0, "coarse_s": 0.2}
+CEILING_OPTIONS = {"terminal": "box", "first": "ceiling", "horizon_s": 3.0, "coarse_s": 0.2, "resolve_slack": 0.05}
 
 
 def ceiling_nmpc(core, **options) -> NMPCPolicy:

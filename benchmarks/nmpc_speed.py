@@ -51,8 +51,10 @@ TARGET_MEDIAN_S, TARGET_RATIO = 0.020, 0.9
 
 
 class SharedCeiling:
-    """A NonlinearCeiling whose answers are kept per (x0, d0): the information patterns fly the same
-    starts, and the ceiling's first-decision plan need be solved once per start."""
+    """A NonlinearCeiling whose answers are kept per start (x0, d0) and problem (its margins, guesses,
+    warm start): the information patterns fly the same starts, and the ceiling's first-decision
+    plans need be solved once per start. ``seconds`` sums a start's solves; ``margin`` and
+    ``guesses`` are the ceiling's own (NMPCPolicy changes them for its plan with margins)."""
 
     def __init__(self, alpha, T, h):
         from highalpha_env.analysis.recoverable_nonlinear import NonlinearCeiling
@@ -60,14 +62,28 @@ class SharedCeiling:
         self.T, self.h, self.K = self.c.T, self.c.h, self.c.K
         self.memo, self.seconds, self.first_by, self.observe = {}, {}, {}, None
 
-    def solve(self, x0, d0):
-        key = np.asarray(np.r_[x0, d0], float).tobytes()
+    margin = property(lambda self: self.c.margin, lambda self, v: setattr(self.c, "margin", v))
+    guesses = property(lambda self: self.c.guesses, lambda self, v: setattr(self.c, "guesses", v))
+
+    def solve(self, x0, d0, warm=None):
+        start = np.asarray(np.r_[x0, d0], float).tobytes()
+        key = (start, tuple(self.c.margin), tuple(self.c.guesses), warm is None)
         if key not in self.memo:
             t0 = time.perf_counter()
-            self.memo[key] = self.c.solve(x0, d0)
-            self.seconds[key] = time.perf_counter() - t0
-            self.first_by[key] = self.observe
+            self.memo[key] = self.c.solve(x0, d0, warm=warm)
+            self.seconds[start] = self.seconds.get(start, 0.0) + time.perf_counter() - t0
+            self.first_by.setdefault(start, self.observe)
         return self.memo[key]
+
+
+#: decision-time histogram bin edges, ms (the last bin open)
+HIST_EDGES_MS = (0.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1e3, 1e4, 1e5)
+
+
+def _hist(ts):
+    """Counts of decision times (s) per bin of :data:`HIST_EDGES_MS` (the last bin open above)."""
+    edges = np.r_[HIST_EDGES_MS, np.inf]
+    return np.histogram(1e3 * np.asarray(ts, float), bins=edges)[0].astype(int).tolist()
 
 
 def _times(ts):
@@ -108,7 +124,7 @@ def fly_pattern(core, x0, a, ceiling, estimator="kalman", tag=None):
            "decision_s": _times(ts), "first_decision_s": _times(ts[first]), "later_decision_s": _times(ts[~first]),
            "later_decision_times_s": [round(float(t), 5) for t in ts[~first]],
            "first_decision_times_s": [round(float(t), 3) for t in ts[first]],
-           "first_plan": list(pol.stats["ceiling"]),
+           "first_plan": list(pol.stats["ceiling"]), "plan_margin": list(pol.stats["plan_margin"]),
            "rti": pol.stats["rti"], "full_solves": pol.stats["full_solves"], "resolves": pol.stats["resolves"],
            "ipopt_not_converged": pol.stats["not_converged"], "failed": pol.stats["failed"],
            "horizon_s": pol.horizon_s, "knots": pol.K, "flight_wall_s": round(time.perf_counter() - t0, 1)}
@@ -188,8 +204,11 @@ def merge(paths):
         rs = [j["nmpc"][ob] for j in parts]
         r = {k: sum(x[k] for x in rs) for k in ("success", "departed", "rti", "full_solves", "resolves",
                                                 "ipopt_not_converged", "failed")}
+        missing = [p for p, x in zip(paths, rs) if "later_decision_times_s" not in x]
+        if missing:
+            raise ValueError(f"{', '.join(map(str, missing))}: no per-decision times (run the batches with --raw)")
         for k in ("success_mask", "departure_time_s", "recovery_time_s", "later_decision_times_s",
-                  "first_decision_times_s", "first_plan"):
+                  "first_decision_times_s", "first_plan", "plan_margin"):
             r[k] = sum((x[k] for x in rs), [])
         later, first = np.array(r["later_decision_times_s"]), np.array(r["first_decision_times_s"])
         r["decision_s"] = _times(np.r_[first, later])
@@ -204,6 +223,17 @@ def merge(paths):
     return out
 
 
+def slim(out):
+    """The record without the per-decision times (they stay in ``--raw`` batch files): per pattern
+    the decision-time histogram (``decision_hist_ms``: edges, counts of all and of the later
+    decisions) beside the summary statistics."""
+    for r in out["nmpc"].values():
+        later, first = r.pop("later_decision_times_s"), r.pop("first_decision_times_s")
+        r["decision_hist_ms"] = {"edges": list(HIST_EDGES_MS), "all": _hist(np.r_[first, later]),
+                                 "later": _hist(later)}
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--alpha", type=float, default=40.0)
@@ -211,11 +241,13 @@ def main(argv=None):
     ap.add_argument("--batch", default=None, help="A:B, starts A..B-1 of the test set instead of --draws")
     ap.add_argument("--variant", choices=("ceiling", "plain"), default="ceiling",
                     help="nmpc-ceiling (the ceiling's plan first, default) or nmpc (tracking to trim)")
-    ap.add_argument("--observe", default="full,measured",
+    ap.add_argument("--observe", default="full,measured-nl",
                     help="information patterns, comma-separated: full, measured (Kalman), measured-nl (nonlinear observer)")
     ap.add_argument("--horizon", type=float, default=None, help="NMPC horizon, s (default the variant's)")
     ap.add_argument("--merge", nargs="+", default=None, help="batch JSONs to join (nothing is flown)")
     ap.add_argument("--json", default=None, help="also write the JSON here")
+    ap.add_argument("--raw", action="store_true",
+                    help="keep every decision's time in the JSON (what --merge needs of each batch)")
     a = ap.parse_args(argv)
     cmd = "python benchmarks/nmpc_speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
     if a.merge:
@@ -256,6 +288,8 @@ def main(argv=None):
             out["ceiling_mask"] = start[i0:i1].tolist()
         out["targets"] = targets(out)
         out["rows"] = rows(out)
+    if not a.raw:
+        out = slim(out)
     text = json.dumps(out, indent=1)
     print(text)
     if a.json:
