@@ -44,7 +44,9 @@ A row's first decision (and any after a failed one) is a full IPOPT solve (exact
 the SX expression graph, ``expand``), at most ``max_iter`` iterations. With ``solver="rti"``
 (default) every later decision is a real-time iteration: the constraints are linearised once at
 the shifted last plan and the full step of that QP is taken (``rti_iter`` such steps; OSQP,
-warm-started from the last multipliers). The cost is quadratic, so the QP's Hessian is the cost's
+warm-started from the last multipliers, tolerances 1e-5 and at most 10⁴ iterations: at 1e-6 and
+4000 OSQP stopped unconverged on a third of draw 12's decisions after its box deadline, each one
+then a full IPOPT solve). The cost is quadratic, so the QP's Hessian is the cost's
 own, constant and positive semidefinite (the Gauss-Newton Hessian: the constraints' curvature is
 left out, which is what keeps the QP convex and one decision one Jacobian evaluation plus one
 sparse QP). ``solver="ipopt"`` solves every decision fully. Each row keeps its last plan; the next decision starts from it shifted by one
@@ -72,13 +74,39 @@ itself (:meth:`~highalpha_env.analysis.recoverable_nonlinear.NonlinearCeiling.so
 envelope and box constraints, T = ``box_s``, knots ``coarse_s`` apart; ``ceiling`` may hand in a
 shared instance), and its plan, held as the row's **reference**, is what the cost tracks from
 then on: Σ h_k ((X_k − X_ref)ᵀ Q (X_k − X_ref) + (D_k − D_ref)ᵀ R (D_k − D_ref)), X_ref, D_ref the
-plan at t + t_k (trim after its end; plan deflections linear between its knots as flown). On the
-plan the cost's minimum is the plan itself (slack 0), so the real-time iterations correct
-deviations from the manoeuvre instead of re-deciding it, and a short horizon suffices. When the
-RTI's QP fails, or its plan's largest slack grows by more than ``resolve_slack`` over the last
-plan's, the decision is a full IPOPT solve from the shifted plan (``stats["resolves"]``). If the
-ceiling finds no plan the reference is trim. ``polish`` solves this NLP by IPOPT from the
-ceiling's plan before the first move (default off: the plan is taken as it is).
+reference at t + t_k (trim after its end). On the reference the cost's minimum is the reference
+itself (slack 0), so the real-time iterations correct deviations from the manoeuvre instead of
+re-deciding it, and a short horizon suffices. When the RTI's QP fails, or its plan's largest
+slack grows by more than ``resolve_slack`` over the last plan's, the decision is a full IPOPT
+solve from the shifted plan (``stats["resolves"]``). If the ceiling finds no plan the reference
+is trim. ``polish`` solves this NLP by IPOPT from the ceiling's plan before the first move
+(default off: the plan is taken as it is).
+
+The reference as the plant flies it (``reference="flown"``, default)
+    The ceiling's plan is a deflection history on knots 0.2 s apart; its states between knots
+    are not its own. The reference is therefore the plan flown by the production Stepper at the
+    env's dt (:func:`plan_flight`: open loop, or with the tracking feedback the ceiling
+    certifies with, whichever stays farther inside), states and applied deflections at every
+    step. Tracking the knots instead, with the states linear between them, pulls every other
+    decision toward states the aircraft cannot be in: measured on START draws 5, 12 and 14 of
+    the test set (full state, ``reference="knots"``), the plant stays within 0.1–2° of the plan
+    for 1–3 s, then a re-solve from that deviation lands in another local solution of the 3-s
+    NLP with a slack, and the flight departs (draws 5 and 12 at 8.4 s: once the recovery box
+    enters the horizon at 7 s its slack reaches 8–14 box units). The NLP's model is the
+    transcription's RK4 on its own knots, not the Stepper; each block's step therefore carries
+    the offset C_k = x_ref(t_{k+1}) − F(x_ref(t_k), δ_ref(t_k) → δ_ref(t_{k+1})) (a parameter,
+    0 off the reference's end), so that the reference is an exact trajectory of the NLP and the
+    noise-free flight follows it to ≲ 0.05°.
+The plan with margins (``plan_margin``, default 3 % of the envelope, 5 % of the box)
+    The ceiling keeps 1 % of the envelope in hand at its knots; between them its plans touch the
+    limits: flown as certified, draw 12's reaches 0.9998 of the bank limit, draw 14's 1.0001
+    (a departure the ceiling's re-flight tolerance, 1e-3 rad, admits), and any tracking error
+    then departs (draw 12 at 5.5 s, draw 14 at 3.9 s, both at |φ| = 60°, tracking the flown
+    reference). The first decision therefore solves the ceiling's problem once more with
+    ``plan_margin``, IPOPT from its plan alone, and takes that plan when IPOPT reaches a
+    feasible point whose flight stays farther inside the envelope than the first plan's (its
+    box at T may be a little outside: after T the NMPC's own soft box and horizon hold the box);
+    ``stats["plan_margin"]`` says what each row got.
 
 State estimate
 --------------
@@ -169,7 +197,7 @@ class NMPCPolicy:
         IPOPT iterations of a cold solve or a re-solve (default 300; adaptive barrier parameter).
     resolve_slack : float
         Slack growth (units of the limits or of the box) that turns an RTI decision into a full
-        solve (default 1e-3).
+        solve (default 1e-3; ``nmpc-ceiling`` 0.05: docs/results/nmpc.json).
     first : {"guesses", "ceiling"}
         A row's first decision: IPOPT from the ``lqr-bryson`` flight and from the held deflections,
         the better kept (default), or the nonlinear ceiling's plan, tracked thereafter (needs
@@ -179,10 +207,19 @@ class NMPCPolicy:
     estimator : {"kalman", "nonlinear"}
         Without the full state in the observation: ``lqr-bryson``'s linear Kalman estimator
         (default) or the nonlinear-model observer (module docstring).
+    reference : {"flown", "knots"}
+        With ``first="ceiling"``: the plan as the plant flies it, every env step, with the
+        transcription's offsets along it (default), or the plan's knots, states linear between
+        them (module docstring).
+    plan_margin : (float, float) or None
+        With ``first="ceiling"``: fractions of the envelope and of the box the plan keeps in hand
+        at its knots when re-solved from the ceiling's plan (default (0.03, 0.05); None: the
+        ceiling's plan as it is; module docstring).
     ceiling : NonlinearCeiling, optional
         The ceiling ``first="ceiling"`` asks (its T and knot spacing must be ``box_s`` and
         ``coarse_s``); default one built on first use. Anything with ``solve(x0, d0)`` returning
-        an :class:`~highalpha_env.analysis.recoverable_nonlinear.Answer` and attributes T, h, K.
+        an :class:`~highalpha_env.analysis.recoverable_nonlinear.Answer` and attributes T, h, K
+        (``plan_margin`` needs ``solve(x0, d0, warm=...)`` and settable ``margin``, ``guesses``).
 
     Notes
     -----

@@ -1,29 +1,34 @@
 """NMPC on the nonlinear plant: one decision's time, and START success against lqr-bryson and the ceiling.
 
     python benchmarks/nmpc_speed.py [--alpha 40] [--draws 15] [--batch A:B] [--variant ceiling]
-                                    [--observe full,measured] [--horizon 3] [--json out/nmpc.json]
+                                    [--observe full,measured-nl,measured] [--horizon 3] [--raw]
+                                    [--json out/nmpc.json]
     python benchmarks/nmpc_speed.py --merge out/a.json out/b.json --json docs/results/nmpc.json
 
 Flies ``lqr-bryson`` and the NMPC from starts ``A..B-1`` of the protocol's test set
 (agents.protocol.test_starts: START distribution, seed 2026; default the first ``--draws``) on the
-nonlinear plant for the full episode, once per information pattern of ``--observe``: ``full``
-(the env's ``observe="full"``: the true state, lag states included, the ceiling's information)
-and ``measured`` (the default observation; the NMPC runs lqr-bryson's Kalman estimator) or
-``measured-nl`` (the same observation, the NMPC's nonlinear-model observer, ``estimator="nonlinear"``).
-``--variant ceiling`` (default) is the registry's ``nmpc-ceiling`` (agents.nmpc.ceiling_nmpc: the
-first decision is the nonlinear ceiling's plan, NonlinearCeiling.solve, then real-time iterations
+nonlinear plant for the full episode, once per information pattern of ``--observe`` (default
+``full,measured-nl``): ``full`` (the env's ``observe="full"``: the true state, lag states
+included, the ceiling's information), ``measured-nl`` (the default observation; the NMPC's
+nonlinear-model observer, ``estimator="nonlinear"``) and ``measured`` (the same observation,
+lqr-bryson's linear Kalman estimator). ``--variant ceiling`` (default) is the registry's
+``nmpc-ceiling`` (agents.nmpc.ceiling_nmpc: the first decision is the nonlinear ceiling's plan,
+NonlinearCeiling.solve, re-solved with the NMPC's ``plan_margin``, then real-time iterations
 tracking it; ``--horizon`` its horizon, s); ``plain`` is ``nmpc`` (tracking to trim). The
-information patterns share one ceiling: a start's first-decision plan is solved once (the
-measured pattern's first estimate equals the true state, lag states 0 as START draws them).
+information patterns share one ceiling: a start's first-decision plans are solved once (the
+measured patterns' first estimate equals the true state, lag states 0 as START draws them), and
+each pattern's first decision is charged the ceiling's time as if it had solved them itself.
 
 Prints JSON: per pattern success and departure counts, the departure times, and the decision
-times (s: wall time of one decision on this machine, load not controlled), median, 90th
-percentile and worst of all decisions, and apart from them the first decisions (the ceiling's
-solve, minutes) and the later ones; the nonlinear ceiling of the same starts read from
-docs/results/nonlinear_ceiling.json; ``targets`` puts each figure beside its target (median
-decision ≤ 20 ms; START success ≥ 0.9 × the ceiling's share on those starts). ``--merge`` joins
-the JSONs of consecutive batches (counts summed, masks and times concatenated; each batch's
-command kept), so that each run stays short.
+times (s: wall time of one decision on this machine, load not controlled): count, median, 90th
+percentile and worst of all decisions, of the first decisions (the ceiling's solves, seconds to
+minutes) and of the later ones, and a histogram (``decision_hist_ms``); the nonlinear ceiling of
+the same starts read from docs/results/nonlinear_ceiling.json; ``targets`` puts each figure
+beside its target (median decision ≤ 20 ms; START success ≥ 0.9 × the ceiling's share on those
+starts). ``--raw`` also keeps every decision's time; ``--merge`` joins the ``--raw`` JSONs of
+consecutive batches (counts summed, masks and times concatenated, the statistics of the joined
+times; each batch's command kept) and writes them without the per-decision times, so that each
+run stays short and the committed JSON small.
 """
 
 from __future__ import annotations
@@ -252,6 +257,7 @@ def main(argv=None):
     cmd = "python benchmarks/nmpc_speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
     if a.merge:
         out = {"command": cmd, **merge(a.merge)}
+        a.raw = False  # the joined record keeps the statistics, not every decision
     else:
         obs = [s.strip() for s in a.observe.split(",") if s.strip()]
         bad = [s for s in obs if s not in PATTERNS]

@@ -99,3 +99,56 @@ def test_slice_coverage_bound_stops_at_the_first_failed_probe_and_scales_as_an_a
     rays = [{"angle_deg": a, "extent": e} for a, e in ((0.0, 0.95), (45.0, 0.77), (90.0, 0.89), (135.0, 0.86))]
     assert area_bound(rays, {k: 0.6 for k in ("0", "45", "90", "135")}) == pytest.approx(0.36, rel=1e-12)
     assert area_bound(rays, {"0": 1.0, "45": 1.0, "90": 0.5, "135": 1.0}) < 1.0
+
+
+def test_plan_flight_is_the_flight_the_env_flies():
+    """agents.nmpc.plan_flight (the reference nmpc-ceiling tracks) must be the plant's own flight of
+    a deflection history on 0.2-s knots: replayed through the env (commands = the ramp's value at
+    each step's end, within the rate limit, so the actuator applies the ramp), the env's states and
+    applied deflections must equal it. Breaks if the ramp is indexed a step off, the start
+    deflection is dropped, or another integrator than the production Stepper is used."""
+    from agents.nmpc import plan_flight
+
+    core = make_core("nonlinear", 40.0, observe="full")
+    h, K = 0.2, 15  # 3 s
+    t = np.arange(K + 1) * h
+    D = np.radians(np.stack([1.5 * np.sin(1.3 * t), -1.0 * np.sin(0.9 * t + 0.5)], 1))  # rates ≤ 2°/s: the rate limit never binds
+    D[0] = 0.0
+    x0 = np.zeros(core.n)
+    x0[:4] = np.radians([1.0, 1.0, -0.5, 1.0])
+    tr, X, Dr = plan_flight(core.dyn, core.dt, x0, np.zeros(2), D, h)
+    assert X.shape == (K * 10 + 1, core.n) and np.allclose(tr[-1], K * h)
+
+    class Replay:
+        def __init__(self):
+            self.k = 0
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            self.k += 1
+            cmd = Dr[min(self.k, len(Dr) - 1)]
+            return (cmd[list(core.input_indices)] / np.asarray(core.command_scales_rad))[None], None
+
+    fl = fly(Replay(), core, x0[None], duration_s=K * h, record=True)
+    assert not fl.departed[0]
+    np.testing.assert_allclose(fl.history["state"][:, 0], X, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.radians(fl.history["actuators_deg"][:, 0]), Dr, rtol=0, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_ceiling_first_recovers_draw_14_whose_certified_plan_touches_the_bank_limit():
+    # START draw 14 (β −12.7°, lag states 0): the ceiling certifies it, but its plan as flown
+    # reaches |φ| = 1.0001 × 60° (inside the ceiling's re-flight tolerance, a departure in the
+    # env). Tracked on its knots, the NMPC departed at 2.8 s; tracked as flown, at 3.9 s on the
+    # bank limit. The plan re-solved with 3 % margins keeps 0.98 of the limits, and the NMPC
+    # must recover. Breaks with plan_margin=None or reference="knots". ~25 s (two ceiling solves,
+    # ~5 s, and a 30 s flight of real-time iterations).
+    from agents.nmpc import ceiling_nmpc
+    from agents.protocol import test_starts
+
+    core = make_core("nonlinear", 40.0, observe="full")
+    x0 = test_starts(core)[14:15]
+    pol = ceiling_nmpc(core)
+    fl = fly(pol, core, x0)
+    assert pol.stats["ceiling"] == ["recoverable"]
+    assert pol.stats["plan_margin"] and "not taken" not in pol.stats["plan_margin"][0], pol.stats["plan_margin"]
+    assert fl.success[0] and not fl.departed[0], (fl.recovery_time_s, fl.departure_time_s)
