@@ -92,11 +92,12 @@ The reference as the plant flies it (``reference="flown"``, default)
     the test set (full state, ``reference="knots"``), the plant stays within 0.1–2° of the plan
     for 1–3 s, then a re-solve from that deviation lands in another local solution of the 3-s
     NLP with a slack, and the flight departs (draws 5 and 12 at 8.4 s: once the recovery box
-    enters the horizon at 7 s its slack reaches 8–14 box units). The NLP's model is the
+    enters the horizon at 7 s its slack reaches 8–14 box units; draw 14 at 2.8 s, 0.2–0.3° past
+    the sideslip its plan rides at 24.75°). The NLP's model is the
     transcription's RK4 on its own knots, not the Stepper; each block's step therefore carries
     the offset C_k = x_ref(t_{k+1}) − F(x_ref(t_k), δ_ref(t_k) → δ_ref(t_{k+1})) (a parameter,
     0 off the reference's end), so that the reference is an exact trajectory of the NLP and the
-    noise-free flight follows it to ≲ 0.05°.
+    noise-free flight follows it to ≲ 0.1°.
 The plan with margins (``plan_margin``, default 3 % of the envelope, 5 % of the box)
     The ceiling keeps 1 % of the envelope in hand at its knots; between them its plans touch the
     limits: flown as certified, draw 12's reaches 0.9998 of the bank limit, draw 14's 1.0001
@@ -238,7 +239,8 @@ class NMPCPolicy:
                  solver: str = "rti", rti_iter: int = 1, qpsol: str = "osqp", box_s: float = BOX_S,
                  box_weight=(1.0, 10.0), box_margin: float = 0.05, first_max_iter: int = 300,
                  resolve_slack: float = 1e-3, first: str = "guesses", polish: bool = False, ceiling=None,
-                 estimator: str = "kalman", reference: str = "flown", plan_margin=(0.03, 0.05)):
+                 estimator: str = "kalman", reference: str = "flown", plan_margin=(0.03, 0.05),
+                 limit_margin: float = 0.0):
         import casadi as ca
 
         u = env_core(core)
@@ -317,6 +319,9 @@ class NMPCPolicy:
         opti.subject_to(D[:, 0] == self._d0)
         J = 0
         w1, w2 = self.soft_weight
+        if not 0 <= limit_margin < 1:
+            raise ValueError(f"limit_margin = {limit_margin!r}: a fraction in [0, 1) of the soft limits kept in hand")
+        keep = 1.0 - float(limit_margin)  # the soft limits at (1 − limit_margin) of the constraint set's
         for k, h in enumerate(self.steps):
             F = Fs[round(float(h), 12)]
             opti.subject_to(X[:, k + 1] == F(X[:, k], D[:, k], D[:, k + 1]) + Cm[:, k])
@@ -327,7 +332,7 @@ class NMPCPolicy:
                 else:
                     opti.subject_to(D[i, k + 1] == 0)
             for i in range(4):  # soft limit in units of the limit
-                opti.subject_to(opti.bounded(-1 - S[i, k], X[i, k + 1] / xlim[i], 1 + S[i, k]))
+                opti.subject_to(opti.bounded(-1 - S[i, k], X[i, k + 1] / (keep * xlim[i]), 1 + S[i, k]))
             xk, dk = X[:, k + 1] - Xr[:, k + 1], D[:, k + 1] - Dr[:, k + 1]
             J = J + h * (ca.bilin(Q, xk, xk) + ca.bilin(Rfull, dk, dk))
             J = J + h * (w1 * ca.sum1(S[:, k]) + 0.5 * w2 * ca.sumsqr(S[:, k]))
@@ -728,7 +733,7 @@ class NMPCPolicy:
             return None, None
         tc = np.arange(c.K + 1) * c.h
         ref = None
-        if self.reference == "flown" and a.recoverable:
+        if self.reference == "flown":  # also a plan the ceiling did not certify (reflown_outside)
             ref, frac = self._flown(x0, d0, a, c.h)
             b = self._with_margin(c, x0, d0, a) if ref is not None and self.plan_margin is not None else None
             if b is not None:
@@ -867,7 +872,8 @@ def plan_flight(dyn, dt, x0, d0, deflections, h, states=None):
 
 #: The options of the registry's ``nmpc-ceiling``: the nonlinear ceiling's plan as the first
 #: decision, then real-time iterations tracking it (module docstring, "From the ceiling's plan").
-CEILING_OPTIONS = {"terminal": "box", "first": "ceiling", "horizon_s": 3.0, "coarse_s": 0.2, "resolve_slack": 0.05}
+CEILING_OPTIONS = {"terminal": "box", "first": "ceiling", "horizon_s": 3.0, "coarse_s": 0.2, "resolve_slack": 0.05,
+                   "limit_margin": 0.01}
 
 
 def ceiling_nmpc(core, **options) -> NMPCPolicy:
