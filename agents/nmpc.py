@@ -22,7 +22,8 @@ Hard, on the inputs: |D_k| ≤ 20° (and the command scale), |D_{k+1} − D_k| �
 the current deflections: δ is linear between knots, so these bound |δ| and |δ̇| at every
 instant. An input the env does not command (``inputs="aileron"``) is held at 0.
 
-Soft, on the states: |x_i(t_k)| ≤ x_i,lim + s_i,k·x_i,lim at k ≥ 1 for (β, p, r, φ), the
+Soft, on the states: |x_i(t_k)| ≤ (1 + s_i,k)(1 − m) x_i,lim at k ≥ 1 for (β, p, r, φ)
+(m = ``limit_margin``, default 0), the
 limits of a constraint set of :func:`~highalpha_env.analysis.recoverable_nonlinear.constraint_limits`
 (default ``"envelope"``: the env's departure limits), s ≥ 0, penalised ℓ₁ + ℓ₂ per second of
 violation (as :class:`agents.mpc.MPCPolicy`'s soft limits): the NLP stays feasible from any
@@ -107,7 +108,14 @@ The plan with margins (``plan_margin``, default 3 % of the envelope, 5 % of the 
     ``plan_margin``, IPOPT from its plan alone, and takes that plan when IPOPT reaches a
     feasible point whose flight stays farther inside the envelope than the first plan's (its
     box at T may be a little outside: after T the NMPC's own soft box and horizon hold the box);
-    ``stats["plan_margin"]`` says what each row got.
+    ``stats["plan_margin"]`` says what each row got. A plan the ceiling found but did not
+    certify (``reflown_outside``: its flight leaves the envelope by more than the tolerance) is
+    treated alike: flown, re-solved with the margins, tracked.
+The soft limits with a margin (``limit_margin``, ``nmpc-ceiling`` 1 %)
+    Where the plan with margins is not found, the plan flown still crosses a limit between the
+    NMPC's knots; with its own soft limits at 0.99 of the envelope the NMPC keeps off the edge
+    the plan rides (measured: the (β, p) probe β0 = 17.9°, p0 = 0, whose uncertified plan departs
+    at 6.3 s tracked without it, recovers with it).
 
 State estimate
 --------------
@@ -216,6 +224,9 @@ class NMPCPolicy:
         With ``first="ceiling"``: fractions of the envelope and of the box the plan keeps in hand
         at its knots when re-solved from the ceiling's plan (default (0.03, 0.05); None: the
         ceiling's plan as it is; module docstring).
+    limit_margin : float
+        Fraction of the soft state limits kept in hand: they sit at (1 − ``limit_margin``) of the
+        constraint set's (default 0; ``nmpc-ceiling`` 0.01, module docstring).
     ceiling : NonlinearCeiling, optional
         The ceiling ``first="ceiling"`` asks (its T and knot spacing must be ``box_s`` and
         ``coarse_s``); default one built on first use. Anything with ``solve(x0, d0)`` returning
