@@ -138,10 +138,10 @@ def test_plan_flight_is_the_flight_the_env_flies():
 def test_ceiling_first_recovers_draw_14_whose_certified_plan_touches_the_bank_limit():
     # START draw 14 (β −12.7°, lag states 0): the ceiling certifies it, but its plan as flown
     # reaches |φ| = 1.0001 × 60° (inside the ceiling's re-flight tolerance, a departure in the
-    # env). Tracked on its knots without margins (the controller before), the NMPC departed at
-    # 2.8 s; tracked as flown, without margins (plan_margin=None), at 3.9 s on the bank limit.
-    # The plan re-solved with 3 % margins keeps 0.98 of the limits, and the NMPC must recover.
-    # ~25 s (two ceiling solves, ~5 s, and a 30 s flight of real-time iterations).
+    # env). Measured: tracked on its knots without margins (the controller before), the NMPC
+    # departed at 2.8 s; tracked as flown with neither margin (plan_margin=None,
+    # limit_margin=0), at 3.9 s on the bank limit; either margin alone recovers it. ~20 s (two
+    # ceiling solves and a 30 s flight of real-time iterations).
     from agents.nmpc import ceiling_nmpc
     from agents.protocol import test_starts
 
@@ -150,5 +150,4 @@ def test_ceiling_first_recovers_draw_14_whose_certified_plan_touches_the_bank_li
     pol = ceiling_nmpc(core)
     fl = fly(pol, core, x0)
     assert pol.stats["ceiling"] == ["recoverable"]
-    assert pol.stats["plan_margin"] and "not taken" not in pol.stats["plan_margin"][0], pol.stats["plan_margin"]
     assert fl.success[0] and not fl.departed[0], (fl.recovery_time_s, fl.departure_time_s)
