@@ -159,6 +159,9 @@ DECISION_PERIOD_S = 0.1
 BOX_S = 10.0
 #: the box bound (units of the box) on the knots before the deadline: never active
 BOX_OFF = 1e3
+#: a flown plan this near the recovery box from the deadline on (fraction of the box) counts as
+#: reaching it: the NMPC's soft box after the deadline closes the rest (module docstring)
+BOX_NEAR = 1.25
 _RIGID = ("beta", "p", "r", "phi")
 
 
@@ -745,13 +748,13 @@ class NMPCPolicy:
         tc = np.arange(c.K + 1) * c.h
         ref = None
         if self.reference == "flown":  # also a plan the ceiling did not certify (reflown_outside)
-            ref, frac = self._flown(x0, d0, a, c.h)
+            ref, frac, box = self._flown(x0, d0, a, c.h)
             b = self._with_margin(c, x0, d0, a) if ref is not None and self.plan_margin is not None else None
-            if b is not None:
-                rb, fb = self._flown(x0, d0, b, c.h)
-                took = rb is not None and fb < frac
-                self.stats["plan_margin"].append(f"{b.status}, kept {fb:.4f} of the limits vs {frac:.4f}"
-                                                 + ("" if took else " (not taken)"))
+            if b is not None:  # taken if farther inside the envelope and not farther from the box
+                rb, fb, bb = self._flown(x0, d0, b, c.h)
+                took = rb is not None and fb < frac and bb <= max(box, BOX_NEAR)
+                self.stats["plan_margin"].append(f"{b.status}, kept {fb:.4f} of the limits vs {frac:.4f}, "
+                                                 f"box {bb:.2f} vs {box:.2f}" + ("" if took else " (not taken)"))
                 if took:
                     ref = rb
         if ref is None:  # the plan's knots (states linear between them)
@@ -776,17 +779,23 @@ class NMPCPolicy:
 
     def _flown(self, x0, d0, a, h):
         """A ceiling plan flown by the plant (:func:`plan_flight`), open loop and with the tracking
-        feedback from its states: the flight that stays farther inside the constraint set, and the
-        largest fraction of a limit it reaches ((t, X, D), fraction), or (None, inf) if both leave
-        the tables."""
-        best, frac = None, math.inf
+        feedback from its states, and which of the two to track: of the flights within
+        :data:`BOX_NEAR` of the recovery box from the deadline on, the one that stays farther
+        inside the constraint set (else the one nearest the box). Returns ((t, X, D), the largest
+        fraction of a limit it reaches, the largest fraction of the box from the deadline on), or
+        (None, inf, inf) if both leave the tables."""
+        best, key = (None, math.inf, math.inf), None
         for states in (None, a.states):
             f = plan_flight(self.dyn, self.dt, x0, d0, a.deflections, h, states)
-            if f is not None:
-                fr = float((np.abs(f[1][:, :4]) / self._xlim).max())
-                if fr < frac:
-                    best, frac = f, fr
-        return best, frac
+            if f is None:
+                continue
+            env = float((np.abs(f[1][:, :4]) / self._xlim).max())
+            late = f[0] >= self.box_s - 1e-9
+            box = float((np.abs(f[1][late, :3]) / self._rec).max()) if late.any() else 0.0
+            k = (0, env) if box <= BOX_NEAR else (1, box)
+            if key is None or k < key:
+                best, key = (f, env, box), k
+        return best
 
     def _with_margin(self, c, x0, d0, a):
         """The ceiling's problem solved once more with the margins ``plan_margin`` (fractions of the
