@@ -87,8 +87,9 @@ The reference as the plant flies it (``reference="flown"``, default)
     The ceiling's plan is a deflection history on knots 0.2 s apart; its states between knots
     are not its own. The reference is therefore the plan flown by the production Stepper at the
     env's dt (:func:`plan_flight`: open loop, or with the tracking feedback the ceiling
-    certifies with, whichever stays farther inside), states and applied deflections at every
-    step. Tracking the knots instead, with the states linear between them, pulls every other
+    certifies with; of the two that which stays farther inside the envelope among those that
+    come within :data:`BOX_NEAR` of the box from the deadline on), states and applied
+    deflections at every step. Tracking the knots instead, with the states linear between them, pulls every other
     decision toward states the aircraft cannot be in: measured on START draws 5, 12 and 14 of
     the test set (full state, ``reference="knots"``), the plant stays within 0.1–2° of the plan
     for 1–3 s, then a re-solve from that deviation lands in another local solution of the 3-s
@@ -106,8 +107,9 @@ The plan with margins (``plan_margin``, default 3 % of the envelope, 5 % of the 
     then departs (draw 12 at 5.5 s, draw 14 at 3.9 s, both at |φ| = 60°, tracking the flown
     reference). The first decision therefore solves the ceiling's problem once more with
     ``plan_margin``, IPOPT from its plan alone, and takes that plan when IPOPT reaches a
-    feasible point whose flight stays farther inside the envelope than the first plan's (its
-    box at T may be a little outside: after T the NMPC's own soft box and horizon hold the box);
+    feasible point whose flight stays farther inside the envelope than the first plan's and
+    is not farther from the box (up to :data:`BOX_NEAR` of it: after T the NMPC's own soft box
+    and horizon close the rest; a flight that missed the box by 1.7 box units lost START draw 4);
     ``stats["plan_margin"]`` says what each row got. A plan the ceiling found but did not
     certify (``reflown_outside``: its flight leaves the envelope by more than the tolerance) is
     treated alike: flown, re-solved with the margins, tracked.
