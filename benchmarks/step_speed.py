@@ -1,7 +1,8 @@
 """Step speed of HighAlphaLatDir-v0 against gymnasium's CartPole, measured side by side, in one run.
 
     python benchmarks/step_speed.py [--json] [--only all|vector|single] [--repeats 5]
-                                    [--num-envs 1024] [--vec-steps 300] [--steps 20000] [--batch 10201]
+                                    [--num-envs 1024] [--vec-steps 300] [--alpha0 40] [--steps 20000]
+                                    [--batch 10201]
 
 **Vector** (the figure that matters for training): ns per row and step of the
 native vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``, N =
@@ -15,6 +16,24 @@ within each round (see :func:`alternating`) and a round's figure is the median s
 on a machine shared with other jobs, where the process is descheduled for whole
 milliseconds, this is what keeps the ratios steady. Targets: ≤ 1.0 × CartPoleVectorEnv for
 the linear models, ≤ 3 × for the nonlinear one.
+
+The nonlinear row is the env as it runs by default: its :class:`~highalpha_env.dynamics.Stepper`
+uses the compiled kernel (:mod:`highalpha_env.stepper_kernel`, ``"stepper_kernel": "numba"``)
+where Numba is importable. The same env with the NumPy step (``Stepper(..., kernel="numpy")``)
+takes turns with the others as ``"nonlinear_numpy_step"``, so that both figures come from one
+run. What sets them (ratios to ``CartPoleVectorEnv`` at N = 1 024, measured side by side):
+
+* the env's own code (actuators, reward, departure and recovery tests, autoreset) ≈ 1 ×: the
+  linear models' whole step, and a floor for the nonlinear one;
+* the NumPy step ≈ 3 × on top (nonlinear ≈ 4 × in all): about 55 NumPy calls per RK4 stage, each
+  with a fixed cost that at N = 1 024 outweighs its arithmetic, plus 12 transcendental passes
+  (tanh, sin, sqrt per stage) — the fused, in-place evaluation is already at that count;
+* the compiled kernel ≈ 1 × on top (nonlinear ≈ 2 × in all): the same period row by row in SIMD
+  loops; about two thirds of what is left are the scalar ``tanh`` and ``sin`` calls of libm
+  (Numba from PyPI has no vector math library), the rest the arithmetic of eq. (15);
+* at ``--alpha0 35`` (the hysteresis folds: stiff lag rows, a few rows sub-stepped every step)
+  the NumPy step costs twice as much again (nonlinear ≈ 7.5 ×: every group of sub-stepped rows
+  pays the calls of whole RK4 steps), the kernel about the same as at 40°.
 
 **Single** (as before): µs per ``env.step`` of ``gym.make`` envs and of ``env.unwrapped``
 against CartPole-v1 measured the same way (``--steps`` calls, cyclic actions, resets
@@ -43,6 +62,7 @@ import numpy as np
 
 import highalpha_env  # noqa: F401  (registers the env)
 from highalpha_env.aero import MODELS
+from highalpha_env.dynamics import Stepper
 from highalpha_env.env import BatchedLatDir, sample_initial_states
 
 TARGETS = {"vector_linear_vs_cartpole_vector": 1.0, "vector_nonlinear_vs_cartpole_vector": 3.0,
@@ -177,6 +197,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5, help="interleaved rounds (medians are reported)")
     ap.add_argument("--num-envs", type=int, default=1024, help="rows of the vector envs")
     ap.add_argument("--vec-steps", type=int, default=300, help="vector-env steps per measurement")
+    ap.add_argument("--alpha0", type=float, default=40.0,
+                    help="trim angle of attack of the vector envs, deg (30-35: the hysteresis folds, stiff lag rows)")
     ap.add_argument("--steps", type=int, default=20000, help="single-env steps per measurement")
     ap.add_argument("--batch", type=int, default=101 * 101, help="rows of the bare batched core")
     args = ap.parse_args(argv)
@@ -194,9 +216,18 @@ def main(argv=None):
         for model in MODELS:
             acts = [rng.uniform(-1, 1, (N, 2)).astype(np.float32) for _ in range(16)]
             steppers[model + "_vector"], ends[model + "_vector"] = vec_stepper(
-                gym.make_vec("HighAlphaLatDir-v0", num_envs=N, vectorization_mode="vector_entry_point", model=model),
+                gym.make_vec("HighAlphaLatDir-v0", num_envs=N, vectorization_mode="vector_entry_point", model=model,
+                             alpha0=args.alpha0),
                 acts)
-            steppers[model + "_sb3"], ends[model + "_sb3"] = vec_stepper(HighAlphaSB3VecEnv(N, model=model), acts)
+            steppers[model + "_sb3"], ends[model + "_sb3"] = vec_stepper(HighAlphaSB3VecEnv(N, model=model, alpha0=args.alpha0),
+                                                                       acts)
+        # the same nonlinear vector env with the NumPy step in place of the compiled kernel (side by side)
+        venv = gym.make_vec("HighAlphaLatDir-v0", num_envs=N, vectorization_mode="vector_entry_point", model="nonlinear",
+                            alpha0=args.alpha0)
+        core = venv.unwrapped.core
+        kernel_used = core.stepper.kernel
+        core.stepper = Stepper(core.dyn, core.dt, kernel="numpy")
+        steppers["nonlinear_numpy_vector"], ends["nonlinear_numpy_vector"] = vec_stepper(venv, acts)
     if args.only in ("all", "single"):
         # separate instances for the wrapped and unwrapped runs (they would share one state)
         runners["cartpole"] = env_runner(gym.make("CartPole-v1"), [0, 1, 1, 0], args.steps)
@@ -222,7 +253,7 @@ def main(argv=None):
            "machine_note": "shared 2-core machine, other jobs running: read the ratios, not the absolute times",
            "targets": TARGETS, "meets": {}}
     if "cartpole_vector" in t:
-        vec = {"num_envs": N, "steps": args.vec_steps, "cartpole_vector_ns_per_row_step": med["cartpole_vector"],
+        vec = {"num_envs": N, "steps": args.vec_steps, "alpha0_deg": args.alpha0, "cartpole_vector_ns_per_row_step": med["cartpole_vector"],
                "cartpole_episode_ends_per_step": float(np.mean(ends["cartpole_vector"])),
                "statistic": "per round: median step time per row; then the median over rounds",
                "models": {}}
@@ -234,6 +265,14 @@ def main(argv=None):
                 "episode_ends_per_step": float(np.mean(ends[model + "_vector"])),
                 "sb3_ns_per_row_step": med[model + "_sb3"],
                 "sb3_ratio_to_cartpole_vector": ratio(t[model + "_sb3"], t["cartpole_vector"])}
+        vec["models"]["nonlinear"]["stepper_kernel"] = kernel_used
+        t_np = t["nonlinear_numpy_vector"]
+        vec["nonlinear_numpy_step"] = {
+            "stepper_kernel": "numpy", "vector_ns_per_row_step": med["nonlinear_numpy_vector"],
+            "vector_ratio_to_cartpole_vector": ratio(t_np, t["cartpole_vector"]),
+            "vector_ratio_per_round": [x / y for x, y in zip(t_np, t["cartpole_vector"])],
+            "episode_ends_per_step": float(np.mean(ends["nonlinear_numpy_vector"])),
+            "ratio_to_kernel": ratio(t_np, t["nonlinear_vector"])}
         out["vector"] = vec
         vm = vec["models"]
         lin = max(vm[k]["vector_ratio_to_cartpole_vector"] for k in ("unsteady", "derivative"))
@@ -265,6 +304,10 @@ def main(argv=None):
                   f"{m['vector_ratio_to_cartpole_vector']:.2f} × CartPoleVectorEnv "
                   f"({m['episode_ends_per_step']:.1f} episode ends per step); SB3 VecEnv "
                   f"{m['sb3_ns_per_row_step']:5.0f} ns = {m['sb3_ratio_to_cartpole_vector']:.2f} ×")
+        m = v["nonlinear_numpy_step"]
+        print(f"nonlinear with the NumPy step (the kernel is {v['models']['nonlinear']['stepper_kernel']}): "
+              f"{m['vector_ns_per_row_step']:5.0f} ns = {m['vector_ratio_to_cartpole_vector']:.2f} × "
+              f"CartPoleVectorEnv, {m['ratio_to_kernel']:.2f} × the kernel's")
     if "single" in out:
         sg = out["single"]
         print(f"CartPole-v1: {sg['cartpole_us']:.1f} µs/step through gym.make, {sg['cartpole_unwrapped_us']:.1f} unwrapped")
