@@ -22,7 +22,8 @@ Hard, on the inputs: |D_k| ≤ 20° (and the command scale), |D_{k+1} − D_k| �
 the current deflections: δ is linear between knots, so these bound |δ| and |δ̇| at every
 instant. An input the env does not command (``inputs="aileron"``) is held at 0.
 
-Soft, on the states: |x_i(t_k)| ≤ x_i,lim + s_i,k·x_i,lim at k ≥ 1 for (β, p, r, φ), the
+Soft, on the states: |x_i(t_k)| ≤ (1 + s_i,k)(1 − m) x_i,lim at k ≥ 1 for (β, p, r, φ)
+(m = ``limit_margin``, default 0), the
 limits of a constraint set of :func:`~highalpha_env.analysis.recoverable_nonlinear.constraint_limits`
 (default ``"envelope"``: the env's departure limits), s ≥ 0, penalised ℓ₁ + ℓ₂ per second of
 violation (as :class:`agents.mpc.MPCPolicy`'s soft limits): the NLP stays feasible from any
@@ -44,7 +45,9 @@ A row's first decision (and any after a failed one) is a full IPOPT solve (exact
 the SX expression graph, ``expand``), at most ``max_iter`` iterations. With ``solver="rti"``
 (default) every later decision is a real-time iteration: the constraints are linearised once at
 the shifted last plan and the full step of that QP is taken (``rti_iter`` such steps; OSQP,
-warm-started from the last multipliers). The cost is quadratic, so the QP's Hessian is the cost's
+warm-started from the last multipliers, tolerances 1e-5 and at most 10⁴ iterations: at 1e-6 and
+4000 OSQP stopped unconverged on a third of draw 12's decisions after its box deadline, each one
+then a full IPOPT solve). The cost is quadratic, so the QP's Hessian is the cost's
 own, constant and positive semidefinite (the Gauss-Newton Hessian: the constraints' curvature is
 left out, which is what keeps the QP convex and one decision one Jacobian evaluation plus one
 sparse QP). ``solver="ipopt"`` solves every decision fully. Each row keeps its last plan; the next decision starts from it shifted by one
@@ -72,13 +75,49 @@ itself (:meth:`~highalpha_env.analysis.recoverable_nonlinear.NonlinearCeiling.so
 envelope and box constraints, T = ``box_s``, knots ``coarse_s`` apart; ``ceiling`` may hand in a
 shared instance), and its plan, held as the row's **reference**, is what the cost tracks from
 then on: Σ h_k ((X_k − X_ref)ᵀ Q (X_k − X_ref) + (D_k − D_ref)ᵀ R (D_k − D_ref)), X_ref, D_ref the
-plan at t + t_k (trim after its end; plan deflections linear between its knots as flown). On the
-plan the cost's minimum is the plan itself (slack 0), so the real-time iterations correct
-deviations from the manoeuvre instead of re-deciding it, and a short horizon suffices. When the
-RTI's QP fails, or its plan's largest slack grows by more than ``resolve_slack`` over the last
-plan's, the decision is a full IPOPT solve from the shifted plan (``stats["resolves"]``). If the
-ceiling finds no plan the reference is trim. ``polish`` solves this NLP by IPOPT from the
-ceiling's plan before the first move (default off: the plan is taken as it is).
+reference at t + t_k (trim after its end). On the reference the cost's minimum is the reference
+itself (slack 0), so the real-time iterations correct deviations from the manoeuvre instead of
+re-deciding it, and a short horizon suffices. When the RTI's QP fails, or its plan's largest
+slack grows by more than ``resolve_slack`` over the last plan's, the decision is a full IPOPT
+solve from the shifted plan (``stats["resolves"]``). If the ceiling finds no plan the reference
+is trim. ``polish`` solves this NLP by IPOPT from the ceiling's plan before the first move
+(default off: the plan is taken as it is).
+
+The reference as the plant flies it (``reference="flown"``, default)
+    The ceiling's plan is a deflection history on knots 0.2 s apart; its states between knots
+    are not its own. The reference is therefore the plan flown by the production Stepper at the
+    env's dt (:func:`plan_flight`: open loop, or with the tracking feedback the ceiling
+    certifies with; of the two that which stays farther inside the envelope among those that
+    come within :data:`BOX_NEAR` of the box from the deadline on), states and applied
+    deflections at every step. Tracking the knots instead, with the states linear between them, pulls every other
+    decision toward states the aircraft cannot be in: measured on START draws 5, 12 and 14 of
+    the test set (full state, ``reference="knots"``), the plant stays within 0.1–2° of the plan
+    for 1–3 s, then a re-solve from that deviation lands in another local solution of the 3-s
+    NLP with a slack, and the flight departs (draws 5 and 12 at 8.4 s: once the recovery box
+    enters the horizon at 7 s its slack reaches 8–14 box units; draw 14 at 2.8 s, 0.2–0.3° past
+    the sideslip its plan rides at 24.75°). The NLP's model is the
+    transcription's RK4 on its own knots, not the Stepper; each block's step therefore carries
+    the offset C_k = x_ref(t_{k+1}) − F(x_ref(t_k), δ_ref(t_k) → δ_ref(t_{k+1})) (a parameter,
+    0 off the reference's end), so that the reference is an exact trajectory of the NLP and the
+    noise-free flight follows it to ≲ 0.1°.
+The plan with margins (``plan_margin``, default 3 % of the envelope, 5 % of the box)
+    The ceiling keeps 1 % of the envelope in hand at its knots; between them its plans touch the
+    limits: flown as certified, draw 12's reaches 0.9998 of the bank limit, draw 14's 1.0001
+    (a departure the ceiling's re-flight tolerance, 1e-3 rad, admits), and any tracking error
+    then departs (draw 12 at 5.5 s, draw 14 at 3.9 s, both at |φ| = 60°, tracking the flown
+    reference). The first decision therefore solves the ceiling's problem once more with
+    ``plan_margin``, IPOPT from its plan alone, and takes that plan when IPOPT reaches a
+    feasible point whose flight stays farther inside the envelope than the first plan's and
+    is not farther from the box (up to :data:`BOX_NEAR` of it: after T the NMPC's own soft box
+    and horizon close the rest; a flight that missed the box by 1.7 box units lost START draw 4);
+    ``stats["plan_margin"]`` says what each row got. A plan the ceiling found but did not
+    certify (``reflown_outside``: its flight leaves the envelope by more than the tolerance) is
+    treated alike: flown, re-solved with the margins, tracked.
+The soft limits with a margin (``limit_margin``, ``nmpc-ceiling`` 1 %)
+    Where the plan with margins is not found, the plan flown still crosses a limit between the
+    NMPC's knots; with its own soft limits at 0.99 of the envelope the NMPC keeps off the edge
+    the plan rides (measured: the (β, p) probe β0 = 17.9°, p0 = 0, whose uncertified plan departs
+    at 6.3 s tracked without it, recovers with it).
 
 State estimate
 --------------
@@ -122,6 +161,9 @@ DECISION_PERIOD_S = 0.1
 BOX_S = 10.0
 #: the box bound (units of the box) on the knots before the deadline: never active
 BOX_OFF = 1e3
+#: a flown plan this near the recovery box from the deadline on (fraction of the box) counts as
+#: reaching it: the NMPC's soft box after the deadline closes the rest (module docstring)
+BOX_NEAR = 1.25
 _RIGID = ("beta", "p", "r", "phi")
 
 
@@ -169,7 +211,7 @@ class NMPCPolicy:
         IPOPT iterations of a cold solve or a re-solve (default 300; adaptive barrier parameter).
     resolve_slack : float
         Slack growth (units of the limits or of the box) that turns an RTI decision into a full
-        solve (default 1e-3).
+        solve (default 1e-3; ``nmpc-ceiling`` 0.05: docs/results/nmpc.json).
     first : {"guesses", "ceiling"}
         A row's first decision: IPOPT from the ``lqr-bryson`` flight and from the held deflections,
         the better kept (default), or the nonlinear ceiling's plan, tracked thereafter (needs
@@ -179,10 +221,22 @@ class NMPCPolicy:
     estimator : {"kalman", "nonlinear"}
         Without the full state in the observation: ``lqr-bryson``'s linear Kalman estimator
         (default) or the nonlinear-model observer (module docstring).
+    reference : {"flown", "knots"}
+        With ``first="ceiling"``: the plan as the plant flies it, every env step, with the
+        transcription's offsets along it (default), or the plan's knots, states linear between
+        them (module docstring).
+    plan_margin : (float, float) or None
+        With ``first="ceiling"``: fractions of the envelope and of the box the plan keeps in hand
+        at its knots when re-solved from the ceiling's plan (default (0.03, 0.05); None: the
+        ceiling's plan as it is; module docstring).
+    limit_margin : float
+        Fraction of the soft state limits kept in hand: they sit at (1 − ``limit_margin``) of the
+        constraint set's (default 0; ``nmpc-ceiling`` 0.01, module docstring).
     ceiling : NonlinearCeiling, optional
         The ceiling ``first="ceiling"`` asks (its T and knot spacing must be ``box_s`` and
         ``coarse_s``); default one built on first use. Anything with ``solve(x0, d0)`` returning
-        an :class:`~highalpha_env.analysis.recoverable_nonlinear.Answer` and attributes T, h, K.
+        an :class:`~highalpha_env.analysis.recoverable_nonlinear.Answer` and attributes T, h, K
+        (``plan_margin`` needs ``solve(x0, d0, warm=...)`` and settable ``margin``, ``guesses``).
 
     Notes
     -----
@@ -201,7 +255,8 @@ class NMPCPolicy:
                  solver: str = "rti", rti_iter: int = 1, qpsol: str = "osqp", box_s: float = BOX_S,
                  box_weight=(1.0, 10.0), box_margin: float = 0.05, first_max_iter: int = 300,
                  resolve_slack: float = 1e-3, first: str = "guesses", polish: bool = False, ceiling=None,
-                 estimator: str = "kalman"):
+                 estimator: str = "kalman", reference: str = "flown", plan_margin=(0.03, 0.05),
+                 limit_margin: float = 0.0):
         import casadi as ca
 
         u = env_core(core)
@@ -273,13 +328,19 @@ class NMPCPolicy:
         self._x0, self._d0 = opti.parameter(n), opti.parameter(2)
         # the reference the cost tracks (trim, 0, unless first="ceiling": its plan, shifted)
         Xr, Dr = opti.parameter(n, K + 1), opti.parameter(2, K + 1)
+        # the model's offset per block: the plant's flight of the reference minus this
+        # transcription's step along it (0 without a flown reference; module docstring)
+        Cm = opti.parameter(n, K)
         opti.subject_to(X[:, 0] == self._x0)
         opti.subject_to(D[:, 0] == self._d0)
         J = 0
         w1, w2 = self.soft_weight
+        if not 0 <= limit_margin < 1:
+            raise ValueError(f"limit_margin = {limit_margin!r}: a fraction in [0, 1) of the soft limits kept in hand")
+        keep = 1.0 - float(limit_margin)  # the soft limits at (1 − limit_margin) of the constraint set's
         for k, h in enumerate(self.steps):
             F = Fs[round(float(h), 12)]
-            opti.subject_to(X[:, k + 1] == F(X[:, k], D[:, k], D[:, k + 1]))
+            opti.subject_to(X[:, k + 1] == F(X[:, k], D[:, k], D[:, k + 1]) + Cm[:, k])
             for i in range(2):
                 if used[i]:
                     opti.subject_to(opti.bounded(-rate[i] * h, D[i, k + 1] - D[i, k], rate[i] * h))
@@ -287,7 +348,7 @@ class NMPCPolicy:
                 else:
                     opti.subject_to(D[i, k + 1] == 0)
             for i in range(4):  # soft limit in units of the limit
-                opti.subject_to(opti.bounded(-1 - S[i, k], X[i, k + 1] / xlim[i], 1 + S[i, k]))
+                opti.subject_to(opti.bounded(-1 - S[i, k], X[i, k + 1] / (keep * xlim[i]), 1 + S[i, k]))
             xk, dk = X[:, k + 1] - Xr[:, k + 1], D[:, k + 1] - Dr[:, k + 1]
             J = J + h * (ca.bilin(Q, xk, xk) + ca.bilin(Rfull, dk, dk))
             J = J + h * (w1 * ca.sum1(S[:, k]) + 0.5 * w2 * ca.sumsqr(S[:, k]))
@@ -332,6 +393,13 @@ class NMPCPolicy:
         if first == "ceiling" and not self.box:
             raise ValueError("first='ceiling' plans to the recovery box: it needs terminal='box'")
         self.first, self.polish = first, bool(polish)
+        if reference not in ("flown", "knots"):
+            raise ValueError(f"reference = {reference!r}; allowed: 'flown' (the ceiling's plan flown by the "
+                             "production Stepper, every env step), 'knots' (its knots, states linear between)")
+        self.reference = reference
+        if plan_margin is not None and not (len(plan_margin) == 2 and all(0 <= float(v) < 1 for v in plan_margin)):
+            raise ValueError(f"plan_margin = {plan_margin!r}: None or two fractions in [0, 1) (envelope, box)")
+        self.plan_margin = plan_margin
         self._ceiling = ceiling
         if solver not in ("rti", "ipopt"):
             raise ValueError(f"solver = {solver!r}; allowed: 'rti' (warm decisions by SQP real-time "
@@ -352,8 +420,8 @@ class NMPCPolicy:
             Jsp = self._rti_lin.sparsity_out(2)
             self._rti = ca.conic("nmpc_qp", qpsol, {"h": H.sparsity(), "a": Jsp},
                                  {"error_on_fail": False, "print_time": False,
-                                  **({"osqp": {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6,
-                                               "max_iter": 4000, "polish": False}} if qpsol == "osqp" else {})})
+                                  **({"osqp": {"verbose": False, "eps_abs": 1e-5, "eps_rel": 1e-5,
+                                               "max_iter": 10000, "polish": False}} if qpsol == "osqp" else {})})
             self._rti_iter = int(rti_iter)
         # Opti writes X_0 == x0 as a bound on g: the bounds depend on the parameters
         self._bounds = ca.Function("bounds", [opti.p], [opti.lbg, opti.ubg])
@@ -362,6 +430,7 @@ class NMPCPolicy:
             raise AssertionError(f"unexpected NLP layout: {opti.x.shape[0]} variables")
         self._opti, self._X, self._D, self._S = opti, X, D, S
         self._F_of_block = [Fs[round(float(h), 12)] for h in self.steps]
+        self._Fs = Fs
 
         # warm-start shift: values at t_k + T_d interpolated on the knots (last knot repeated)
         t = np.minimum(self.knot_times + Td, self.knot_times[-1])
@@ -391,7 +460,7 @@ class NMPCPolicy:
         # the cold guess's feedback: the ceiling's full-state lqr-bryson gain (an input the env
         # does not command has its row zeroed)
         self._Kfb = lqr_gain(dyn) * used[:, None]
-        self.stats = {"ceiling": [], "solves": 0, "full_solves": 0, "rti": 0, "resolves": 0, "not_converged": 0, "failed": 0,
+        self.stats = {"ceiling": [], "plan_margin": [], "solves": 0, "full_solves": 0, "rti": 0, "resolves": 0, "not_converged": 0, "failed": 0,
                       "iterations_max": 0,
                       "max_projection": 0.0, "solve_s": []}
         self.reset()
@@ -413,6 +482,7 @@ class NMPCPolicy:
         self._clock = np.zeros(N)
         self._warm = [None] * N
         self._ref = [None] * N
+        self._offset = [None] * N
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """Actions for a batch (N, obs_dim) of observations (or one observation).
@@ -462,6 +532,7 @@ class NMPCPolicy:
             self._phase[r] = 0
             self._warm[r] = None
             self._ref[r] = None
+            self._offset[r] = None
             self._clock[r] = 0.0
         for r in np.flatnonzero(self._phase == 0):
             self._plan0[r] = d[r]
@@ -499,12 +570,40 @@ class NMPCPolicy:
             tc, Xc, Dc = ref
             Xr = np.stack([np.interp(t, tc, Xc[:, i], right=0.0) for i in range(self.n)], 1)
             Dr = np.stack([np.interp(t, tc, Dc[:, i], right=0.0) for i in range(2)], 1)
-        p = [x0, d0, Xr.ravel(), Dr.ravel()]
+        p = [x0, d0, Xr.ravel(), Dr.ravel(), self._offsets(r).ravel()]
         if self.box:
             left = self.box_s - self._clock[r]  # s from now to the row's deadline (shrinking)
             on = self.knot_times[1:] >= left - 1e-9
             p.append(np.where(on, 1.0 - self.box_margin, BOX_OFF))
         return np.concatenate(p)
+
+    def _offset_table(self, Xr, Dr):
+        """Per block length h of the transcription: the offsets C(t_i) = x(t_i + h) − F_h(x(t_i),
+        δ(t_i), δ(t_i + h)) (M, n) along a flown reference sampled every dt (t_i = i·dt; 0 where
+        t_i + h passes its end), F_h this NLP's integrator of a block: added to F_h, the
+        transcription reproduces the plant's flight of the reference exactly."""
+        out, M = {}, len(Xr)
+        for h, F in self._Fs.items():
+            j = int(round(h / self.dt))
+            C = np.zeros((M, self.n))
+            if abs(j * self.dt - h) < 1e-9 and M > j:
+                nxt = np.array(F.map(M - j)(Xr[:-j].T, Dr[:-j].T, Dr[j:].T)).T
+                C[:-j] = Xr[j:] - nxt
+            out[h] = C
+        return out
+
+    def _offsets(self, r):
+        """The model offsets (K, n) of row r's blocks now (:meth:`_offset_table`; 0 without one)."""
+        C = np.zeros((self.K, self.n))
+        tab = self._offset[r]
+        if tab is None:
+            return C
+        i = np.rint((self._clock[r] + self.knot_times[:-1]) / self.dt).astype(int)
+        for k, h in enumerate(self.steps):
+            T = tab.get(round(float(h), 12))
+            if T is not None and i[k] < len(T):
+                C[k] = T[i[k]]
+        return C
 
     def _guesses(self, x0, d0):
         """Cold initial guesses (states (K+1, n), deflections (K+1, 2)): the full-state
@@ -649,13 +748,29 @@ class NMPCPolicy:
         if a.states is None:
             return None, None
         tc = np.arange(c.K + 1) * c.h
-        self._ref[r] = (tc, a.states, a.deflections)
-        Dw = np.stack([np.interp(self.knot_times, tc, a.deflections[:, i]) for i in range(2)], 1)
+        ref = None
+        if self.reference == "flown":  # also a plan the ceiling did not certify (reflown_outside)
+            ref, frac, box = self._flown(x0, d0, a, c.h)
+            b = self._with_margin(c, x0, d0, a) if ref is not None and self.plan_margin is not None else None
+            if b is not None:  # taken if farther inside the envelope and not farther from the box
+                rb, fb, bb = self._flown(x0, d0, b, c.h)
+                took = rb is not None and fb < frac and bb <= max(box, BOX_NEAR)
+                self.stats["plan_margin"].append(f"{b.status}, kept {fb:.4f} of the limits vs {frac:.4f}, "
+                                                 f"box {bb:.2f} vs {box:.2f}" + ("" if took else " (not taken)"))
+                if took:
+                    ref = rb
+        if ref is None:  # the plan's knots (states linear between them)
+            ref = (tc, a.states, a.deflections)
+        self._ref[r] = ref
+        tr, Xr, Dr = ref
+        if self.reference == "flown" and tr is not tc:
+            self._offset[r] = self._offset_table(Xr, Dr)
+        Dw = np.stack([np.interp(self.knot_times, tr, Dr[:, i]) for i in range(2)], 1)
         Xw = np.empty((self.K + 1, self.n))
         Xw[0] = x0
         for k, F in enumerate(self._F_of_block):
-            j = np.flatnonzero(np.abs(tc - self.knot_times[k + 1]) < 1e-9)
-            Xw[k + 1] = a.states[j[0]] if len(j) else np.array(F(Xw[k], Dw[k], Dw[k + 1])).ravel()
+            j = np.flatnonzero(np.abs(tr - self.knot_times[k + 1]) < 1e-9)
+            Xw[k + 1] = Xr[j[0]] if len(j) else np.array(F(Xw[k], Dw[k], Dw[k + 1])).ravel()
         z0 = self._z0(Xw, Dw, x0, d0)
         p = self._params(r, x0, d0)
         lbg, ubg = (np.array(b).ravel() for b in self._bounds(p))
@@ -663,6 +778,50 @@ class NMPCPolicy:
             return z0, np.zeros(len(lbg))
         z, lam, _ = self._ipopt(self._nlp("cold"), z0, p, lbg, ubg)
         return (z, lam) if np.all(np.isfinite(z)) else (z0, np.zeros(len(lbg)))
+
+    def _flown(self, x0, d0, a, h):
+        """A ceiling plan flown by the plant (:func:`plan_flight`), open loop and with the tracking
+        feedback from its states, and which of the two to track: of the flights within
+        :data:`BOX_NEAR` of the recovery box from the deadline on, the one that stays farther
+        inside the constraint set (else the one nearest the box). Returns ((t, X, D), the largest
+        fraction of a limit it reaches, the largest fraction of the box from the deadline on), or
+        (None, inf, inf) if both leave the tables."""
+        best, key = (None, math.inf, math.inf), None
+        for states in (None, a.states):
+            f = plan_flight(self.dyn, self.dt, x0, d0, a.deflections, h, states)
+            if f is None:
+                continue
+            env = float((np.abs(f[1][:, :4]) / self._xlim).max())
+            late = f[0] >= self.box_s - 1e-9
+            box = float((np.abs(f[1][late, :3]) / self._rec).max()) if late.any() else 0.0
+            k = (0, env) if box <= BOX_NEAR else (1, box)
+            if key is None or k < key:
+                best, key = (f, env, box), k
+        return best
+
+    def _with_margin(self, c, x0, d0, a):
+        """The ceiling's problem solved once more with the margins ``plan_margin`` (fractions of the
+        envelope and of the box kept in hand at its knots), IPOPT from the plan ``a`` alone: the
+        :class:`Answer` if IPOPT reached a feasible point of the transcription (whether or not the
+        ceiling's re-flight certifies it: the caller compares the flights), else None. The
+        ceiling's own margin (1 % of the envelope) sits on its knots; between them the flight of
+        its plan reaches the limits (module docstring)."""
+        from highalpha_env.analysis.recoverable_nonlinear import FEASIBLE_SLACK
+        if not all(hasattr(c, k) for k in ("margin", "guesses")):
+            return None
+        m = tuple(float(v) for v in self.plan_margin)
+        if all(mi <= ci + 1e-12 for mi, ci in zip(m, c.margin)):
+            return None
+        keep = (c.margin, c.guesses)
+        try:
+            c.margin, c.guesses = m, ()
+            b = c.solve(x0, d0, warm=(a.states, a.deflections))
+        finally:
+            c.margin, c.guesses = keep
+        ok = b.states is not None and b.violation is not None and b.violation <= FEASIBLE_SLACK
+        if not ok:
+            self.stats["plan_margin"].append(b.status)
+        return b if ok else None
 
     def _slack_of(self, z):
         """The largest slack of a plan z: the state limits' (units of the limits) and, with the box,
@@ -691,9 +850,52 @@ class NMPCPolicy:
         self._clock = s[:, -1].copy()
 
 
+def plan_flight(dyn, dt, x0, d0, deflections, h, states=None):
+    """A ceiling plan flown as :meth:`NonlinearCeiling.reflown` certifies it: the production
+    Stepper at ``dt`` along the plan's deflection ramps (``deflections`` (K + 1, 2) rad on knots
+    ``h`` s apart), open loop, or with ``states`` (K + 1, n) the tracking feedback δ = D(t) +
+    K (x_plan(t_k) − x) (``lqr-bryson``'s full-state gain, corrected at each knot, δ held within
+    its limit and rate) with which the ceiling certified a plan the open loop does not keep.
+
+    Returns (t, X, D): times (M,) s, states (M, n) and applied deflections (M, 2) rad at every
+    step, the flight the plant flies from ``x0`` with ``d0`` applied (the same integrator, so a
+    noise-free plant starting there follows it exactly); None if the flight leaves the tables.
+    """
+    from highalpha_env.analysis.recoverable_nonlinear import DEFLECTION_MAX_DEG, RATE_MAX_DPS
+    from highalpha_env.dynamics import SideslipRangeError
+
+    sub = int(round(h / dt))
+    if sub < 1 or abs(sub * dt - h) > 1e-9 * h:
+        raise ValueError(f"the plan's knot spacing {h} s must be a whole number of steps dt = {dt} s")
+    stepper = dyn.stepper(dt)
+    gain = lqr_gain(dyn) if states is not None else None
+    dmax, rate = math.radians(DEFLECTION_MAX_DEG), math.radians(RATE_MAX_DPS) * dt
+    K = len(deflections) - 1
+    X, D = [np.asarray(x0, float)], [np.asarray(d0, float)]
+    x, u = X[0][None], D[0]
+    for k in range(K):
+        for j in range(sub):
+            plan = deflections[k] + (deflections[k + 1] - deflections[k]) * (j + 1) / sub
+            if gain is not None:
+                if j == 0:
+                    corr = gain @ (states[k] - x[0])
+                u1 = np.clip(u + np.clip(plan + corr - u, -rate, rate), -dmax, dmax)
+            else:
+                u1 = plan
+            try:
+                x = stepper.step(x, u[None], u1[None])
+            except SideslipRangeError:
+                return None
+            u = u1
+            X.append(x[0].copy())
+            D.append(np.asarray(u, float).copy())
+    return np.arange(len(X)) * dt, np.array(X), np.array(D)
+
+
 #: The options of the registry's ``nmpc-ceiling``: the nonlinear ceiling's plan as the first
 #: decision, then real-time iterations tracking it (module docstring, "From the ceiling's plan").
-CEILING_OPTIONS = {"terminal": "box", "first": "ceiling", "horizon_s": 3.0, "coarse_s": 0.2}
+CEILING_OPTIONS = {"terminal": "box", "first": "ceiling", "horizon_s": 3.0, "coarse_s": 0.2, "resolve_slack": 0.05,
+                   "limit_margin": 0.01}
 
 
 def ceiling_nmpc(core, **options) -> NMPCPolicy:
