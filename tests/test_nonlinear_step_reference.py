@@ -128,20 +128,15 @@ def test_compiled_kernel_refuses_what_the_numpy_step_refuses(ac):
     beyond = x.copy()
     beyond[2, 0] = np.radians(29.99)  # inside at the start, outside at a later stage
     beyond[2, 1] = np.radians(200.0)
-    errors = []
-    for step in (ref, fast):
-        with pytest.raises(SideslipRangeError) as e:
-            step.step(beyond, u, u)
-        errors.append(str(e.value))
-    assert errors[0] == errors[1] and "row 2" in errors[0]
     stiff = x.copy()
     stiff[1, 4] = 3.0  # a lag state far from its static curve: |lambda| dt past 64
-    errors = []
-    for step in (ref, fast):
-        with pytest.raises(StiffnessError) as e:
-            step.step(stiff, u, u)
-        errors.append(str(e.value))
-    assert errors[0] == errors[1] and "row 1" in errors[0]
+    for state, error, row in ((beyond, SideslipRangeError, "row 2"), (stiff, StiffnessError, "row 1")):
+        errors = []
+        for step in (ref, fast):
+            with pytest.raises(error) as e:
+                step.step(state, u, u)
+            errors.append(str(e.value))
+        assert errors[0] == errors[1] and row in errors[0]
     bad = x.copy()
     bad[0, 2] = np.nan
     np.testing.assert_array_equal(np.isnan(fast.step(bad, u, u)), np.isnan(ref.step(bad, u, u)))
