@@ -148,7 +148,7 @@ import time
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from highalpha_env.analysis.recoverable_nonlinear import constraint_limits, lqr_gain
+from highalpha_env.analysis.recoverable_nonlinear import constraint_limits, fly_plan, lqr_gain
 from highalpha_env.task import RECOVERY
 from highalpha_env.nonlinear_rhs import RhsData, casadi_ramp_integrator
 
@@ -861,35 +861,10 @@ def plan_flight(dyn, dt, x0, d0, deflections, h, states=None):
     step, the flight the plant flies from ``x0`` with ``d0`` applied (the same integrator, so a
     noise-free plant starting there follows it exactly); None if the flight leaves the tables.
     """
-    from highalpha_env.analysis.recoverable_nonlinear import DEFLECTION_MAX_DEG, RATE_MAX_DPS
-    from highalpha_env.dynamics import SideslipRangeError
-
-    sub = int(round(h / dt))
-    if sub < 1 or abs(sub * dt - h) > 1e-9 * h:
-        raise ValueError(f"the plan's knot spacing {h} s must be a whole number of steps dt = {dt} s")
-    stepper = dyn.stepper(dt)
-    gain = lqr_gain(dyn) if states is not None else None
-    dmax, rate = math.radians(DEFLECTION_MAX_DEG), math.radians(RATE_MAX_DPS) * dt
-    K = len(deflections) - 1
-    X, D = [np.asarray(x0, float)], [np.asarray(d0, float)]
-    x, u = X[0][None], D[0]
-    for k in range(K):
-        for j in range(sub):
-            plan = deflections[k] + (deflections[k + 1] - deflections[k]) * (j + 1) / sub
-            if gain is not None:
-                if j == 0:
-                    corr = gain @ (states[k] - x[0])
-                u1 = np.clip(u + np.clip(plan + corr - u, -rate, rate), -dmax, dmax)
-            else:
-                u1 = plan
-            try:
-                x = stepper.step(x, u[None], u1[None])
-            except SideslipRangeError:
-                return None
-            u = u1
-            X.append(x[0].copy())
-            D.append(np.asarray(u, float).copy())
-    return np.arange(len(X)) * dt, np.array(X), np.array(D)
+    flight = fly_plan(dyn, dt, x0, deflections, h, states, d0=d0)
+    if flight is None:
+        return None
+    return (np.arange(len(flight[0])) * dt, *flight)
 
 
 #: The options of the registry's ``nmpc-ceiling``: the nonlinear ceiling's plan as the first

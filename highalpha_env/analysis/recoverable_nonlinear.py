@@ -447,50 +447,72 @@ class NonlinearCeiling:
         ``RECOVERY["hold_s"]`` that begins by T: the env's success criterion, the box held for the
         hold), rad or rad/s (≤ 0: the answer holds on the plant as flown; inf if it leaves the
         nonlinear tables)."""
-        if track not in ("knot", "step"):
-            raise ValueError(f"track = {track!r}; allowed: 'knot', 'step'")
-        stepper = self.dyn.stepper(dt)
         sub = int(round(self.h / dt))
         if abs(sub * dt - self.h) > 1e-9 * self.h:
             raise ValueError(f"knot_s = {self.h} s must be a whole number of re-flight steps dt = {dt} s "
                              "(the plan is flown step by step as the env would)")
-        x, worst, box = np.asarray(x0, float)[None], -math.inf, []
-        dmax, rate = self._dmax, math.radians(RATE_MAX_DPS) * dt
-        u = np.asarray(deflections[0], float)
-        for k in range(self.K):
-            for j in range(sub):
-                f = (j + 1) / sub
-                plan = deflections[k] + (deflections[k + 1] - deflections[k]) * f
-                if states is not None:
-                    if track == "step":
-                        # the plan's state now: its own flight from its last knot (the lag rows are
-                        # too fast for a line between knots, and their gain is large)
-                        if j == 0:
-                            ref = np.asarray(states[k], float)[None]
-                        corr = self._Kfb @ (ref[0] - x[0])
-                    elif j == 0:  # the plan's states are known at the knots: correct from there
-                        corr = self._Kfb @ (states[k] - x[0])
-                    want = plan + corr
-                    u1 = np.clip(u + np.clip(want - u, -rate, rate), -dmax, dmax)
-                else:
-                    u1 = plan
-                try:
-                    if track == "step" and states is not None:
-                        prev = deflections[k] + (deflections[k + 1] - deflections[k]) * (j / sub)
-                        both = stepper.step(np.vstack([x, ref]), np.vstack([u, prev]), np.vstack([u1, plan]))
-                        x, ref = both[:1], both[1:]
-                    else:
-                        x = stepper.step(x, u[None], u1[None])
-                except SideslipRangeError:  # left the tables between knots: not a flight the plant has
-                    return math.inf
-                u = u1
-                worst = max(worst, float((np.abs(x[0, :4]) - self._box).max()))
-                box.append(float((np.abs(x[0, :3]) - self._rec).max()))
+        flight = fly_plan(self.dyn, dt, x0, deflections, self.h, states, track, gain=self._Kfb)
+        if flight is None:  # left the tables between knots: not a flight the plant has
+            return math.inf
+        X = flight[0][1:]
+        worst = float((np.abs(X[:, :4]) - self._box).max())
+        box = (np.abs(X[:, :3]) - self._rec).max(axis=1)
         # the env's success: the box held for the hold, from a sample at or before T (the
         # transcription asks for the stay to begin at T exactly, a stricter plan of the same answer)
         L = (self.K - self.k_box) * sub + 1
-        held = np.lib.stride_tricks.sliding_window_view(np.asarray(box), L).max(axis=1)
+        held = np.lib.stride_tricks.sliding_window_view(box, L).max(axis=1)
         return max(worst, float(held[:self.k_box * sub].min()))
+
+
+def fly_plan(dyn, dt: float, x0, deflections, h: float, states=None, track: str = "knot", d0=None, gain=None):
+    """A plan flown on the production Stepper at ``dt`` s along its deflection ramps (``deflections``
+    (K + 1, 2) rad on knots ``h`` s apart), as :meth:`NonlinearCeiling.reflown` certifies it: open
+    loop, or with ``states`` (K + 1, n) the tracking feedback δ = D(t) + K (x_ref − x), δ held within
+    the actuators' limit and rate (:data:`DEFLECTION_MAX_DEG`, :data:`RATE_MAX_DPS`); ``K`` is
+    ``gain`` (2, n) or ``lqr-bryson``'s full-state gain. ``track`` ``"knot"``: x_ref = the plan's
+    state at the last knot, corrected there; ``"step"``: every step, x_ref the plan's own flight from
+    its last knot (the lag rows are too fast for a line between knots). ``d0``: the deflection
+    applied at the start (default the plan's first).
+
+    Returns (X, D): states (M + 1, n) and applied deflections (M + 1, 2) rad at every step from
+    ``x0``, or None if the flight leaves the nonlinear tables.
+    """
+    if track not in ("knot", "step"):
+        raise ValueError(f"track = {track!r}; allowed: 'knot', 'step'")
+    sub = int(round(h / dt))
+    if sub < 1 or abs(sub * dt - h) > 1e-9 * h:
+        raise ValueError(f"the plan's knot spacing {h} s must be a whole number of steps dt = {dt} s")
+    stepper = dyn.stepper(dt)
+    if states is not None and gain is None:
+        gain = _lqr_gain(dyn)
+    dmax, rate = math.radians(DEFLECTION_MAX_DEG), math.radians(RATE_MAX_DPS) * dt
+    u = np.asarray(deflections[0] if d0 is None else d0, float)
+    x = np.asarray(x0, float)[None]
+    X, D = [x[0].copy()], [u.copy()]
+    for k in range(len(deflections) - 1):
+        for j in range(sub):
+            plan = deflections[k] + (deflections[k + 1] - deflections[k]) * ((j + 1) / sub)
+            if states is not None:
+                if j == 0:
+                    ref = np.asarray(states[k], float)[None]
+                if track == "step" or j == 0:
+                    corr = gain @ (ref[0] - x[0])
+                u1 = np.clip(u + np.clip(plan + corr - u, -rate, rate), -dmax, dmax)
+            else:
+                u1 = plan
+            try:
+                if track == "step" and states is not None:
+                    prev = deflections[k] + (deflections[k + 1] - deflections[k]) * (j / sub)
+                    both = stepper.step(np.vstack([x, ref]), np.vstack([u, prev]), np.vstack([u1, plan]))
+                    x, ref = both[:1], both[1:]
+                else:
+                    x = stepper.step(x, u[None], u1[None])
+            except SideslipRangeError:
+                return None
+            u = u1
+            X.append(x[0].copy())
+            D.append(np.asarray(u, float).copy())
+    return np.array(X), np.array(D)
 
 
 def start_share(ceiling: NonlinearCeiling, starts: np.ndarray, progress: bool = True, from_answers=None,
